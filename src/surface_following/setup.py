@@ -1,0 +1,31 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "surface_following"
+
+# One line per executable: `ros2 run surface_following <name>` (here: `./sf <name>`).
+EXECUTABLES = {
+    "smoke": "surface_following.smoke:main",
+}
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+        (f"share/{package_name}/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="surface_following maintainers",
+    maintainer_email="maintainers@surface-following.dev",
+    description="ROS 2 nodes and tools of the surface-following contact-transition controller.",
+    license="Apache-2.0",
+    extras_require={"test": ["pytest"]},
+    entry_points={
+        "console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]
+    },
+)
