@@ -1,0 +1,421 @@
+"""Phase logic of the task supervisor as a pure function (paper Sections 2-3).
+
+A cycle of the task CDABC runs through the phases
+
+    FREE --first impact--> TRANSITION --stable contact for dwell_s--> CONSTRAINED
+    CONSTRAINED --trajectory leaves the wall at B--> FREE
+
+and, with :attr:`ControlMode.DIRECT_SWITCH` (the paper's baseline, paper-notes 12),
+``FREE --first impact--> CONSTRAINED``.
+
+Rules settled here (the paper leaves them open, paper-notes 10):
+
+* **Impact.** ``f_n > impact_force_threshold_n`` on ``impact_debounce_samples`` consecutive
+  observations, or the tip more than ``penetration_threshold_m`` past the *estimated* wall
+  (``phi_m``; ``None`` disables this test). An impact is detected whatever the trajectory
+  segment: with ``zeta > 0`` the real wall is met before A, while the trajectory is still
+  in its free segment DA.
+* **Re-arming.** After a contact episode the detector is disarmed until the tool is
+  released (``f_n <= contact_force_threshold_n`` and, if enabled, ``phi_m`` within the
+  penetration threshold); otherwise the decaying 45 N after leaving at B would count as
+  a new impact.
+* **Arrival without impact** (``constrained_on_arrival``). With ``zeta = 0`` the
+  trajectory lands on the wall at A with zero normal velocity and the force may never
+  cross the impact threshold. When the trajectory enters its wall segment while FREE
+  and no impact is pending, the supervisor goes straight to CONSTRAINED (paper Section
+  4.2: motion/force control along AB); the wall estimate is left unchanged.
+* **Stable contact.** In TRANSITION, ``f_n > contact_force_threshold_n`` and
+  ``|n^T xdot| < normal_velocity_bound_mps`` held on every observation for ``dwell_s``
+  (stamp of the latest minus stamp of the first qualifying observation). Any observation
+  that fails the test (a bounce, or a fast normal velocity) resets the dwell; a bounce
+  never returns to FREE.
+* **Leaving at B.** The trajectory leaving its wall segment (``trajectory_on_wall``
+  going False after having been True since the contact episode began) sends
+  TRANSITION or CONSTRAINED back to FREE. Leaving while still in TRANSITION also goes
+  FREE (the reason says stable contact was never reached): the next segment BC is free
+  motion and force control without a wall would push into empty space. An impact
+  before A (``trajectory_on_wall`` still False) is not a departure.
+* **Stamps** must be non-decreasing; equal stamps are accepted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from surface_following_core.errors import ConfigError, NonFiniteError
+from surface_following_core.validation import finite_scalar, non_negative, positive
+
+
+class Phase(StrEnum):
+    """Phase of the task."""
+
+    FREE = "FREE"
+    TRANSITION = "TRANSITION"
+    CONSTRAINED = "CONSTRAINED"
+
+
+class ControlMode(StrEnum):
+    """How the supervisor leaves free motion at impact."""
+
+    TRANSITION_CONTROL = "transition"
+    DIRECT_SWITCH = "direct"
+
+
+def _flag(name: str, value: object) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigError(f"{name} must be a bool, got {value!r}")
+    return bool(value)
+
+
+@dataclass(frozen=True, slots=True)
+class PhaseConfig:
+    """Thresholds of the phase logic (forces in N, distances in m, speeds in m/s, time in s).
+
+    Attributes:
+        mode: transition control or direct switch (a ``ControlMode`` or its value string).
+        impact_force_threshold_n: ``f_n`` above this counts towards an impact.
+        impact_debounce_samples: consecutive observations above the threshold for an impact.
+        penetration_threshold_m: ``phi_m`` above this is an impact at once; ``None`` disables.
+        contact_force_threshold_n: ``f_n`` above this means "in contact" for the dwell;
+            must not exceed ``impact_force_threshold_n``.
+        normal_velocity_bound_mps: the paper's ``delta`` on ``|n^T xdot|``.
+        dwell_s: how long stable contact must hold before CONSTRAINED (0 = at once).
+        constrained_on_arrival: go CONSTRAINED when the trajectory reaches A without impact.
+    """
+
+    mode: ControlMode = ControlMode.TRANSITION_CONTROL
+    impact_force_threshold_n: float = 5.0
+    impact_debounce_samples: int = 3
+    penetration_threshold_m: float | None = 0.002
+    contact_force_threshold_n: float = 2.0
+    normal_velocity_bound_mps: float = 0.005
+    dwell_s: float = 0.05
+    constrained_on_arrival: bool = True
+    dwell_ns: int = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        try:
+            mode = ControlMode(self.mode)
+        except ValueError:
+            allowed = [m.value for m in ControlMode]
+            raise ConfigError(f"mode must be one of {allowed}, got {self.mode!r}") from None
+        object.__setattr__(self, "mode", mode)
+        impact = positive("impact_force_threshold_n", self.impact_force_threshold_n)
+        contact = positive("contact_force_threshold_n", self.contact_force_threshold_n)
+        if contact > impact:
+            raise ConfigError(
+                f"contact_force_threshold_n ({contact!r}) must be <= "
+                f"impact_force_threshold_n ({impact!r})"
+            )
+        samples = self.impact_debounce_samples
+        if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)):
+            raise ConfigError(f"impact_debounce_samples must be an int, got {samples!r}")
+        if samples < 1:
+            raise ConfigError(f"impact_debounce_samples must be >= 1, got {samples!r}")
+        if self.penetration_threshold_m is not None:
+            non_negative("penetration_threshold_m", self.penetration_threshold_m)
+        positive("normal_velocity_bound_mps", self.normal_velocity_bound_mps)
+        dwell = non_negative("dwell_s", self.dwell_s)
+        _flag("constrained_on_arrival", self.constrained_on_arrival)
+        object.__setattr__(self, "dwell_ns", round(dwell * 1e9))
+
+
+@dataclass(frozen=True, slots=True)
+class Observation:
+    """What the supervisor sees at one instant.
+
+    Attributes:
+        stamp_ns: time stamp, ns (int).
+        normal_force_n: measured ``f_n``, N (>= 0 is a push; small negative noise is accepted).
+        phi_m: signed distance of the tip from the ESTIMATED wall, m (> 0 inside).
+        normal_velocity_mps: ``n^T xdot``, m/s (> 0 towards the wall).
+        trajectory_on_wall: the desired trajectory is in its wall segment AB (or its
+            re-projection on the estimated wall).
+    """
+
+    stamp_ns: int
+    normal_force_n: float
+    phi_m: float
+    normal_velocity_mps: float
+    trajectory_on_wall: bool
+
+    def __post_init__(self) -> None:
+        stamp = self.stamp_ns
+        if isinstance(stamp, bool) or not isinstance(stamp, (int, np.integer)):
+            raise ConfigError(f"stamp_ns must be an int, got {stamp!r}")
+        if not (
+            math.isfinite(self.normal_force_n)
+            and math.isfinite(self.phi_m)
+            and math.isfinite(self.normal_velocity_mps)
+        ):
+            raise NonFiniteError(
+                "observation must be finite, got "
+                f"normal_force_n={self.normal_force_n!r}, phi_m={self.phi_m!r}, "
+                f"normal_velocity_mps={self.normal_velocity_mps!r}"
+            )
+        if not isinstance(self.trajectory_on_wall, (bool, np.bool_)):
+            raise ConfigError(
+                f"trajectory_on_wall must be a bool, got {self.trajectory_on_wall!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class PhaseState:
+    """Immutable state of the phase logic; stamps in ns, ``None`` = not set.
+
+    Attributes:
+        phase: current phase.
+        last_stamp_ns: stamp of the last observation.
+        armed: the impact detector may fire (False from an impact until release).
+        debounce_count: consecutive observations above the impact force threshold.
+        debounce_start_stamp_ns: stamp of the first of those observations.
+        dwell_start_stamp_ns: stamp at which the current stable-contact dwell began.
+        trajectory_reached_wall: the trajectory was on the wall since the contact episode began.
+        impact_count: impacts detected in the run (one per cycle at most).
+        cycle_impact_stamp_ns: onset of this cycle's impact (first sample above threshold).
+        first_impact_stamp_ns: onset of the run's first impact.
+    """
+
+    phase: Phase = Phase.FREE
+    last_stamp_ns: int | None = None
+    armed: bool = True
+    debounce_count: int = 0
+    debounce_start_stamp_ns: int | None = None
+    dwell_start_stamp_ns: int | None = None
+    trajectory_reached_wall: bool = False
+    impact_count: int = 0
+    cycle_impact_stamp_ns: int | None = None
+    first_impact_stamp_ns: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PhaseDecision:
+    """Result of one step of the phase logic.
+
+    Attributes:
+        state: the new state.
+        changed: the phase changed on this observation.
+        reason: human-readable reason of the decision.
+        first_impact: this observation detected the first impact of the cycle; the caller
+            estimates the wall from the tip at ``state.cycle_impact_stamp_ns``
+            (``state.impact_count == 1`` marks the run's first impact).
+    """
+
+    state: PhaseState
+    changed: bool
+    reason: str
+    first_impact: bool = False
+
+
+_REASON_FREE = "FREE: no impact"
+_REASON_TRANSITION = "TRANSITION: waiting for stable contact"
+_REASON_CONSTRAINED = "CONSTRAINED: on the wall"
+
+
+def initial_state() -> PhaseState:
+    """Return the state at the start of a run: FREE, impact detector armed."""
+    return PhaseState()
+
+
+def next_phase(state: PhaseState, observation: Observation, config: PhaseConfig) -> PhaseDecision:
+    """Advance the phase logic by one observation (pure; see the module docstring).
+
+    Raises:
+        ConfigError: if ``observation.stamp_ns`` is earlier than ``state.last_stamp_ns``.
+    """
+    stamp = observation.stamp_ns
+    last = state.last_stamp_ns
+    if last is not None and stamp < last:
+        raise ConfigError(
+            f"observation stamps must be non-decreasing, got stamp_ns={stamp} "
+            f"after last_stamp_ns={last}"
+        )
+    phase = state.phase
+    if phase is Phase.FREE:
+        return _step_free(state, observation, config)
+    on_wall = observation.trajectory_on_wall
+    if state.trajectory_reached_wall and not on_wall:
+        if phase is Phase.TRANSITION:
+            reason = (
+                "left the wall at B while still in TRANSITION "
+                "(stable contact never reached): back to FREE"
+            )
+        else:
+            reason = "trajectory left the wall at B: back to FREE"
+        return PhaseDecision(
+            PhaseState(
+                phase=Phase.FREE,
+                last_stamp_ns=stamp,
+                armed=False,
+                impact_count=state.impact_count,
+                cycle_impact_stamp_ns=state.cycle_impact_stamp_ns,
+                first_impact_stamp_ns=state.first_impact_stamp_ns,
+            ),
+            True,
+            reason,
+        )
+    reached = state.trajectory_reached_wall or bool(on_wall)
+    if phase is Phase.CONSTRAINED:
+        return PhaseDecision(
+            PhaseState(
+                phase=phase,
+                last_stamp_ns=stamp,
+                armed=False,
+                trajectory_reached_wall=reached,
+                impact_count=state.impact_count,
+                cycle_impact_stamp_ns=state.cycle_impact_stamp_ns,
+                first_impact_stamp_ns=state.first_impact_stamp_ns,
+            ),
+            False,
+            _REASON_CONSTRAINED,
+        )
+    return _step_transition(state, observation, config, reached)
+
+
+def _step_transition(
+    state: PhaseState, obs: Observation, config: PhaseConfig, reached: bool
+) -> PhaseDecision:
+    stamp = obs.stamp_ns
+    force = obs.normal_force_n
+    speed = abs(obs.normal_velocity_mps)
+    dwell_start = None
+    new_phase = Phase.TRANSITION
+    changed = False
+    reason = _REASON_TRANSITION
+    if force > config.contact_force_threshold_n and speed < config.normal_velocity_bound_mps:
+        dwell_start = state.dwell_start_stamp_ns
+        if dwell_start is None:
+            dwell_start = stamp
+        held_ns = stamp - dwell_start
+        if held_ns >= config.dwell_ns:
+            new_phase = Phase.CONSTRAINED
+            changed = True
+            dwell_start = None
+            reason = (
+                f"stable contact: |n^T xdot|={speed:.4g} m/s < "
+                f"delta={config.normal_velocity_bound_mps:g} m/s and "
+                f"f_n={force:.1f} N > {config.contact_force_threshold_n:.1f} N "
+                f"for {held_ns * 1e-9:.4g} s (dwell {config.dwell_s:g} s)"
+            )
+    return PhaseDecision(
+        PhaseState(
+            phase=new_phase,
+            last_stamp_ns=stamp,
+            armed=False,
+            dwell_start_stamp_ns=dwell_start,
+            trajectory_reached_wall=reached,
+            impact_count=state.impact_count,
+            cycle_impact_stamp_ns=state.cycle_impact_stamp_ns,
+            first_impact_stamp_ns=state.first_impact_stamp_ns,
+        ),
+        changed,
+        reason,
+    )
+
+
+def _step_free(state: PhaseState, obs: Observation, config: PhaseConfig) -> PhaseDecision:
+    stamp = obs.stamp_ns
+    force = obs.normal_force_n
+    phi = obs.phi_m
+    on_wall = bool(obs.trajectory_on_wall)
+    penetration = config.penetration_threshold_m
+    armed = state.armed
+    if not armed and force <= config.contact_force_threshold_n:
+        armed = penetration is None or phi <= penetration
+
+    count = 0
+    onset = None
+    reason = None
+    if armed:
+        if force > config.impact_force_threshold_n:
+            count = state.debounce_count + 1
+            onset = state.debounce_start_stamp_ns
+            if onset is None:
+                onset = stamp
+            if count >= config.impact_debounce_samples:
+                reason = (
+                    f"impact: f_n={force:.1f} N > {config.impact_force_threshold_n:.1f} N "
+                    f"for {count} samples"
+                )
+        if reason is None and penetration is not None and phi > penetration:
+            reason = (
+                f"impact: phi={phi:.4f} m past the estimated wall > {penetration:g} m "
+                f"(f_n={force:.1f} N)"
+            )
+            if onset is None:
+                onset = stamp
+
+    if reason is not None:
+        direct = config.mode is ControlMode.DIRECT_SWITCH
+        new_phase = Phase.CONSTRAINED if direct else Phase.TRANSITION
+        first = state.first_impact_stamp_ns
+        return PhaseDecision(
+            PhaseState(
+                phase=new_phase,
+                last_stamp_ns=stamp,
+                armed=False,
+                trajectory_reached_wall=on_wall,
+                impact_count=state.impact_count + 1,
+                cycle_impact_stamp_ns=onset,
+                first_impact_stamp_ns=onset if first is None else first,
+            ),
+            True,
+            reason + (": direct switch to CONSTRAINED" if direct else ": TRANSITION"),
+            first_impact=True,
+        )
+
+    if on_wall and count == 0 and config.constrained_on_arrival:
+        return PhaseDecision(
+            PhaseState(
+                phase=Phase.CONSTRAINED,
+                last_stamp_ns=stamp,
+                armed=False,
+                trajectory_reached_wall=True,
+                impact_count=state.impact_count,
+                cycle_impact_stamp_ns=state.cycle_impact_stamp_ns,
+                first_impact_stamp_ns=state.first_impact_stamp_ns,
+            ),
+            True,
+            f"arrival: trajectory reached the wall at A without impact (f_n={force:.1f} N, "
+            f"phi={phi:.4f} m): CONSTRAINED",
+        )
+
+    return PhaseDecision(
+        PhaseState(
+            phase=Phase.FREE,
+            last_stamp_ns=stamp,
+            armed=armed,
+            debounce_count=count,
+            debounce_start_stamp_ns=onset,
+            impact_count=state.impact_count,
+            cycle_impact_stamp_ns=state.cycle_impact_stamp_ns,
+            first_impact_stamp_ns=state.first_impact_stamp_ns,
+        ),
+        False,
+        _REASON_FREE,
+    )
+
+
+def estimate_wall_shift_m(
+    tip_phi_nominal_m: float, penetration_at_detection_m: float = 0.0
+) -> float:
+    """Shift of the actual wall along ``n`` relative to the nominal one, m (paper Section 3.2).
+
+    At the first impact the tip touches the actual wall, compressed by
+    ``penetration_at_detection_m`` (>= 0, e.g. ``f_n / k_tool`` at the onset stamp). With
+    ``phi_true(x) = phi_nominal(x) - shift``, ``phi_true(tip) = penetration`` gives
+    ``shift = tip_phi_nominal_m - penetration_at_detection_m``. A wall moved by ``zeta``
+    towards the robot (``d_true = d - zeta / cos(alpha)``) gives ``shift = -zeta``, and the
+    estimated wall line passes through ``(d + shift / cos(alpha), 0)``.
+
+    Args:
+        tip_phi_nominal_m: ``phi`` of the tip w.r.t. the NOMINAL wall at the impact onset, m.
+        penetration_at_detection_m: tool compression into the actual wall at that stamp, m.
+    """
+    phi = finite_scalar("tip_phi_nominal_m", tip_phi_nominal_m)
+    penetration = non_negative("penetration_at_detection_m", penetration_at_detection_m)
+    return phi - penetration
