@@ -7,6 +7,7 @@ package_name = "surface_following"
 # One line per executable: `ros2 run surface_following <name>` (here: `./sf <name>`).
 EXECUTABLES = {
     "smoke": "surface_following.smoke:main",
+    "bench": "surface_following.bench:main",
 }
 
 setup(

@@ -1,0 +1,238 @@
+"""The complete task of Section 4.2, as the host and the servo DSP run it.
+
+- :class:`TaskGeometry` holds what both learn from an impact: the estimated wall and the
+  trajectory re-projected onto it (paper Section 3.2, paper-notes 11).
+- :class:`Supervisor` (the host): per servo step, the observation, the phase logic and the
+  wall estimate from the first impact of each cycle.
+- :class:`ServoController` (the servo DSP): per servo step, the desired trajectory and the
+  control law of the phase the supervisor chose.
+
+Both are pure Python over the core; times are integer nanoseconds, arrays SI.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from surface_following_core.constraint import Wall, constraint_state
+from surface_following_core.control import (
+    ControlGains,
+    ControllerState,
+    JointReference,
+    control_step,
+)
+from surface_following_core.ft_pipeline import normal_force
+from surface_following_core.kinematics import forward, jacobian
+from surface_following_core.params import ArmParams
+from surface_following_core.phase import (
+    Observation,
+    Phase,
+    PhaseConfig,
+    estimate_wall_shift_m,
+    initial_state,
+    next_phase,
+)
+from surface_following_core.trajectory import CdabcTrajectory, TrajectoryConfig
+
+NS_PER_S = 1e9
+
+
+class TaskGeometry:
+    """The wall estimate and the desired trajectory, updated at each cycle's first impact."""
+
+    def __init__(self, arm: ArmParams, nominal_wall: Wall, config: TrajectoryConfig) -> None:
+        self.arm = arm
+        self.nominal_wall = nominal_wall
+        self.wall = nominal_wall
+        self.trajectory = CdabcTrajectory(config, arm, nominal_wall)
+        self.wall_shift_m = 0.0
+        self.impact_stamp_ns: int | None = None
+
+    def learn_impact(self, impact_stamp_ns: int, wall_shift_m: float) -> None:
+        """The impact at ``impact_stamp_ns`` located the wall ``wall_shift_m`` along ``n``."""
+        if impact_stamp_ns == self.impact_stamp_ns:
+            return
+        nominal = self.nominal_wall
+        self.wall = nominal.shifted_towards_robot(-wall_shift_m)
+        self.wall_shift_m = wall_shift_m
+        self.impact_stamp_ns = impact_stamp_ns
+        self.trajectory = self.trajectory.reprojected(self.wall, impact_stamp_ns / NS_PER_S)
+
+
+@dataclass(frozen=True)
+class SupervisorOutput:
+    """The supervisor's answer for one servo step.
+
+    Attributes:
+        stamp_ns: the step it answers.
+        phase: the phase for the controller's next step.
+        reason: why the phase is what it is (the last transition's reason).
+        changed: the phase or the wall estimate changed on this step.
+        wall_shift_m: estimated offset of the actual wall from the nominal along ``n`` [m].
+        impact_stamp_ns: onset of the latest cycle's first impact (None before any).
+        normal_force_n: measured ``f_n`` [N]; normal_velocity_mps: ``nᵀẋ`` [m/s].
+    """
+
+    stamp_ns: int
+    phase: Phase
+    reason: str
+    changed: bool
+    wall_shift_m: float
+    impact_stamp_ns: int | None
+    normal_force_n: float
+    normal_velocity_mps: float
+
+
+class Supervisor:
+    """Phase logic of the host over the measured joint state and base-frame force."""
+
+    def __init__(
+        self,
+        arm: ArmParams,
+        nominal_wall: Wall,
+        trajectory_config: TrajectoryConfig,
+        phase_config: PhaseConfig,
+        onset_history: int = 64,
+    ) -> None:
+        self.geometry = TaskGeometry(arm, nominal_wall, trajectory_config)
+        self._config = phase_config
+        self._state = initial_state()
+        self._reason = "start of the run: free motion"
+        # nominal phi of the tip by stamp, to locate the wall at an impact's onset
+        self._phi_nominal: dict[int, float] = {}
+        self._history = max(onset_history, phase_config.impact_debounce_samples + 1)
+
+    @property
+    def phase(self) -> Phase:
+        return self._state.phase
+
+    def step(
+        self, stamp_ns: int, q: np.ndarray, qd: np.ndarray, force_in_base: np.ndarray
+    ) -> SupervisorOutput:
+        """Observe step ``stamp_ns``: joint state [rad, rad/s] and force (3,) in base [N]."""
+        geometry = self.geometry
+        normal = geometry.nominal_wall.normal
+        x = forward(geometry.arm, q)
+        xd = jacobian(geometry.arm, q) @ qd
+        f_n = normal_force(force_in_base, normal)
+        self._phi_nominal[stamp_ns] = geometry.nominal_wall.phi(x)
+        if len(self._phi_nominal) > self._history:
+            del self._phi_nominal[next(iter(self._phi_nominal))]
+        observation = Observation(
+            stamp_ns=stamp_ns,
+            normal_force_n=f_n,
+            phi_m=geometry.wall.phi(x),
+            normal_velocity_mps=float(normal @ xd),
+            trajectory_on_wall=geometry.trajectory.sample(stamp_ns / NS_PER_S).on_wall,
+        )
+        decision = next_phase(self._state, observation, self._config)
+        self._state = decision.state
+        changed = decision.changed
+        if decision.first_impact:
+            onset = decision.state.cycle_impact_stamp_ns
+            phi = self._phi_nominal.get(onset, self._phi_nominal[stamp_ns])
+            geometry.learn_impact(onset, estimate_wall_shift_m(phi))
+            changed = True
+        if decision.changed:
+            self._reason = decision.reason
+        return SupervisorOutput(
+            stamp_ns=stamp_ns,
+            phase=self._state.phase,
+            reason=self._reason,
+            changed=changed,
+            wall_shift_m=geometry.wall_shift_m,
+            impact_stamp_ns=geometry.impact_stamp_ns,
+            normal_force_n=f_n,
+            normal_velocity_mps=observation.normal_velocity_mps,
+        )
+
+
+@dataclass(frozen=True)
+class ServoOutput:
+    """One servo step of the controller.
+
+    Attributes:
+        tau_nm: torque command (saturated) [N·m], (2,); tau_unsaturated_nm likewise.
+        saturated: a motor hit its torque limit.
+        q_d, qd_d: desired joint position [rad] and velocity [rad/s], (2,).
+        x_d: desired tip position [m], (2,).
+        e: ``q − q_d`` [rad], (2,); e_v: ``q̇ − q̇_r`` [rad/s], (2,).
+        beta_hat: current parameter estimate, (3,).
+        normal_position_error_m: ``nᵀ(x − x_d)`` [m]; normal_force_n: ``f_n`` used [N].
+    """
+
+    tau_nm: np.ndarray
+    tau_unsaturated_nm: np.ndarray
+    saturated: bool
+    q_d: np.ndarray
+    qd_d: np.ndarray
+    x_d: np.ndarray
+    e: np.ndarray
+    e_v: np.ndarray
+    beta_hat: np.ndarray
+    normal_position_error_m: float
+    normal_force_n: float
+
+
+class ServoController:
+    """The servo DSP: trajectory, re-projection on impact news, and the phase's law."""
+
+    def __init__(
+        self,
+        arm: ArmParams,
+        nominal_wall: Wall,
+        trajectory_config: TrajectoryConfig,
+        gains: ControlGains,
+        beta_0: np.ndarray,
+        servo_period_s: float,
+    ) -> None:
+        self.geometry = TaskGeometry(arm, nominal_wall, trajectory_config)
+        self._gains = gains
+        self._state = ControllerState.initial(beta_0)
+        self._dt = servo_period_s
+
+    @property
+    def duration_s(self) -> float:
+        return self.geometry.trajectory.duration_s
+
+    def step(
+        self,
+        stamp_ns: int,
+        q: np.ndarray,
+        qd: np.ndarray,
+        phase: Phase,
+        force_in_base: np.ndarray,
+        impact_stamp_ns: int | None = None,
+        wall_shift_m: float = 0.0,
+    ) -> ServoOutput:
+        """Torque for step ``stamp_ns`` from the state and the supervisor's last answer."""
+        geometry = self.geometry
+        if impact_stamp_ns is not None:
+            geometry.learn_impact(impact_stamp_ns, wall_shift_m)
+        sample = geometry.trajectory.sample(stamp_ns / NS_PER_S)
+        reference = JointReference(q=sample.q, qd=sample.qd, qdd=sample.qdd)
+        normal = geometry.wall.normal
+        f_n = normal_force(force_in_base, normal)
+        constraint = None
+        if phase is not Phase.FREE:
+            constraint = constraint_state(geometry.arm, geometry.wall, q, qd)
+        out = control_step(
+            phase, self._gains, self._state, q, qd, reference, self._dt, constraint, f_n
+        )
+        self._state = out.state
+        x = forward(geometry.arm, q)
+        return ServoOutput(
+            tau_nm=out.tau_nm,
+            tau_unsaturated_nm=out.tau_unsaturated_nm,
+            saturated=out.saturated,
+            q_d=sample.q,
+            qd_d=sample.qd,
+            x_d=sample.x,
+            e=q - sample.q,
+            e_v=out.e_v,
+            beta_hat=out.state.beta_hat,
+            normal_position_error_m=float(normal @ (x - sample.x)),
+            normal_force_n=f_n,
+        )

@@ -1,0 +1,121 @@
+"""The host's and the servo's task logic: impact → wall estimate → re-projection → law."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from surface_following_core.constraint import Wall, constraint_state
+from surface_following_core.control import ControlGains, ControllerState, JointReference
+from surface_following_core.control import control_step as law
+from surface_following_core.dynamics import rk4_step
+from surface_following_core.kinematics import forward
+from surface_following_core.params import ArmParams, LinkParams
+from surface_following_core.phase import Phase, PhaseConfig
+from surface_following_core.task import ServoController, Supervisor, TaskGeometry
+from surface_following_core.trajectory import TrajectoryConfig
+
+ARM = ArmParams.from_links(
+    LinkParams(length_m=0.40, mass_kg=9.0, com_m=0.20, inertia_kgm2=0.30),
+    LinkParams(length_m=0.35, mass_kg=2.8, com_m=0.17, inertia_kgm2=0.04),
+)
+WALL = Wall(d_m=0.55, alpha_rad=0.0)
+CONFIG = TrajectoryConfig(cycles=1)
+MS = 1_000_000
+
+
+def approach_until_impact(zeta_m: float) -> tuple[Supervisor, list]:
+    """Feed the supervisor the nominal trajectory; the wall pushes once the tip reaches it."""
+    supervisor = Supervisor(ARM, WALL, CONFIG, PhaseConfig())
+    true_wall = WALL.shifted_towards_robot(zeta_m)
+    outputs = []
+    for k in range(4000):
+        sample = supervisor.geometry.trajectory.sample(k * 1e-3)
+        penetration = max(true_wall.phi(forward(ARM, sample.q)), 0.0)
+        push = 2e4 * penetration  # a stiff tool: f_n = k * penetration
+        force = np.array([-push * WALL.normal[0], -push * WALL.normal[1], 0.0])
+        outputs.append(supervisor.step(k * MS, sample.q, sample.qd, force))
+        if outputs[-1].phase is not Phase.FREE:
+            break
+    return supervisor, outputs
+
+
+def test_first_impact_enters_transition_and_locates_the_closer_wall() -> None:
+    supervisor, outputs = approach_until_impact(zeta_m=0.005)
+    last = outputs[-1]
+    assert last.phase is Phase.TRANSITION
+    assert last.changed
+    assert "impact" in last.reason
+    # At the onset the tool is already compressed by threshold / stiffness = 0.25 mm, plus
+    # at most one servo step of approach (0.07 mm): the estimate is that much short of zeta.
+    compression = PhaseConfig().impact_force_threshold_n / 2e4
+    assert -0.005 < last.wall_shift_m < -0.005 + compression + 1e-4
+    assert last.impact_stamp_ns is not None
+    assert last.impact_stamp_ns < last.stamp_ns
+    assert supervisor.geometry.wall.d_m == pytest.approx(0.55 + last.wall_shift_m)
+
+
+def test_reprojected_trajectory_lies_on_the_estimated_wall_after_the_impact() -> None:
+    supervisor, outputs = approach_until_impact(zeta_m=0.005)
+    geometry = supervisor.geometry
+    t_impact = outputs[-1].impact_stamp_ns / 1e9
+    for t in np.linspace(t_impact + 0.01, t_impact + 1.0, 20):
+        sample = geometry.trajectory.sample(t)
+        assert sample.on_wall
+        assert geometry.wall.phi(sample.x) == pytest.approx(0.0, abs=1e-12)
+        state = constraint_state(ARM, geometry.wall, sample.q, sample.qd)
+        np.testing.assert_allclose(state.P @ sample.qd, 0.0, atol=1e-12)
+
+
+def test_no_impact_without_force_or_penetration() -> None:
+    supervisor = Supervisor(ARM, WALL, CONFIG, PhaseConfig(constrained_on_arrival=False))
+    for k in range(0, 2000, 5):
+        sample = supervisor.geometry.trajectory.sample(k * 1e-3)
+        out = supervisor.step(k * MS, sample.q, sample.qd, np.zeros(3))
+    assert out.phase is Phase.FREE
+    assert out.impact_stamp_ns is None
+    assert out.wall_shift_m == 0.0
+
+
+def test_geometry_learns_each_impact_once() -> None:
+    geometry = TaskGeometry(ARM, WALL, CONFIG)
+    t_impact = 1.7  # inside DA
+    geometry.learn_impact(round(t_impact * 1e9), -0.004)
+    first = geometry.trajectory
+    geometry.learn_impact(round(t_impact * 1e9), -0.004)
+    assert geometry.trajectory is first
+    assert geometry.wall.d_m == pytest.approx(0.546)
+
+
+def test_servo_step_is_the_core_law_on_the_trajectory_sample() -> None:
+    gains = ControlGains()
+    beta_0 = ARM.beta_array() * 0.8
+    servo = ServoController(ARM, WALL, CONFIG, gains, beta_0, 1e-3)
+    sample = servo.geometry.trajectory.sample(0.9)
+    q = sample.q + np.array([0.01, -0.01])
+    out = servo.step(900 * MS, q, sample.qd, Phase.FREE, np.zeros(3))
+    reference = JointReference(sample.q, sample.qd, sample.qdd)
+    expected = law(
+        Phase.FREE, gains, ControllerState.initial(beta_0), q, sample.qd, reference, 1e-3
+    )
+    np.testing.assert_array_equal(out.tau_nm, expected.tau_nm)
+    np.testing.assert_allclose(out.x_d, sample.x)
+    np.testing.assert_allclose(out.e, q - sample.q)
+
+
+def test_servo_tracks_a_whole_cycle_in_free_space_on_the_rigid_body_model() -> None:
+    # The wall is never touched here (RK4 has no contact): pure tracking of CDABC.
+    beta = ARM.beta_array()
+    servo = ServoController(ARM, WALL, CONFIG, ControlGains(), 0.8 * beta, 1e-3)
+    steps = round(servo.duration_s * 1e3)
+    start = servo.geometry.trajectory.sample(0.0)
+    q, qd = start.q.copy(), start.qd.copy()
+    errors, torques = [], []
+    for k in range(steps):
+        out = servo.step(k * MS, q, qd, Phase.FREE, np.zeros(3))
+        errors.append(np.linalg.norm(forward(ARM, q) - out.x_d))
+        torques.append(np.abs(out.tau_nm))
+        for _ in range(2):
+            q, qd = rk4_step(beta, q, qd, out.tau_nm, 5e-4)
+    assert max(errors) < 1e-3, f"largest tip error {max(errors) * 1e3:.3f} mm"
+    assert np.max(torques, axis=0).tolist() < [245.0, 40.0]
