@@ -8,6 +8,11 @@ package_name = "surface_following"
 EXECUTABLES = {
     "smoke": "surface_following.smoke:main",
     "bench": "surface_following.bench:main",
+    "arm_sim": "surface_following.arm_sim:main",
+    "ft_sensor": "surface_following.ft_sensor:main",
+    "phase_supervisor": "surface_following.phase_supervisor:main",
+    "surface_controller": "surface_following.surface_controller:main",
+    "bringup": "surface_following.bringup:main",
 }
 
 setup(

@@ -6,6 +6,7 @@ from functools import cache
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
+
 from surface_following_core.params import ArmParams
 from surface_following_core.urdf import arm_from_urdf
 

@@ -24,7 +24,8 @@ Rules settled here (the paper leaves them open, paper-notes 10):
   cross the impact threshold. When the trajectory enters its wall segment while FREE
   and no impact is pending, the supervisor goes straight to CONSTRAINED (paper Section
   4.2: motion/force control along AB); the wall estimate is left unchanged.
-* **Stable contact.** In TRANSITION, ``f_n > contact_force_threshold_n`` and
+* **Stable contact.** In TRANSITION, in contact (``f_n > contact_force_threshold_n`` or
+  ``phi_m >= -contact_distance_m``) and
   ``|n^T xdot| < normal_velocity_bound_mps`` held on every observation for ``dwell_s``
   (stamp of the latest minus stamp of the first qualifying observation). Any observation
   that fails the test (a bounce, or a fast normal velocity) resets the dwell; a bounce
@@ -82,6 +83,8 @@ class PhaseConfig:
         penetration_threshold_m: ``phi_m`` above this is an impact at once; ``None`` disables.
         contact_force_threshold_n: ``f_n`` above this means "in contact" for the dwell;
             must not exceed ``impact_force_threshold_n``.
+        contact_distance_m: the tip within this distance of the estimated wall (or past
+            it) also means "in contact" for the dwell [m].
         normal_velocity_bound_mps: the paper's ``delta`` on ``|n^T xdot|``.
         dwell_s: how long stable contact must hold before CONSTRAINED (0 = at once).
         constrained_on_arrival: go CONSTRAINED when the trajectory reaches A without impact.
@@ -92,6 +95,7 @@ class PhaseConfig:
     impact_debounce_samples: int = 3
     penetration_threshold_m: float | None = 0.002
     contact_force_threshold_n: float = 2.0
+    contact_distance_m: float = 0.0005
     normal_velocity_bound_mps: float = 0.005
     dwell_s: float = 0.05
     constrained_on_arrival: bool = True
@@ -119,6 +123,7 @@ class PhaseConfig:
         if self.penetration_threshold_m is not None:
             non_negative("penetration_threshold_m", self.penetration_threshold_m)
         positive("normal_velocity_bound_mps", self.normal_velocity_bound_mps)
+        non_negative("contact_distance_m", self.contact_distance_m)
         dwell = non_negative("dwell_s", self.dwell_s)
         _flag("constrained_on_arrival", self.constrained_on_arrival)
         object.__setattr__(self, "dwell_ns", round(dwell * 1e9))
@@ -286,7 +291,10 @@ def _step_transition(
     new_phase = Phase.TRANSITION
     changed = False
     reason = _REASON_TRANSITION
-    if force > config.contact_force_threshold_n and speed < config.normal_velocity_bound_mps:
+    # In contact: pressing, or (position control holds the tip on the estimated wall with
+    # little force in TRANSITION) the tip at the estimated surface within a tolerance.
+    touching = force > config.contact_force_threshold_n or obs.phi_m >= -config.contact_distance_m
+    if touching and speed < config.normal_velocity_bound_mps:
         dwell_start = state.dwell_start_stamp_ns
         if dwell_start is None:
             dwell_start = stamp
@@ -298,7 +306,7 @@ def _step_transition(
             reason = (
                 f"stable contact: |n^T xdot|={speed:.4g} m/s < "
                 f"delta={config.normal_velocity_bound_mps:g} m/s and "
-                f"f_n={force:.1f} N > {config.contact_force_threshold_n:.1f} N "
+                f"in contact (f_n={force:.1f} N, phi={obs.phi_m * 1e3:.2f} mm) "
                 f"for {held_ns * 1e-9:.4g} s (dwell {config.dwell_s:g} s)"
             )
     return PhaseDecision(

@@ -173,7 +173,7 @@ def test_stable_contact_reason_names_normal_velocity_and_delta() -> None:
     decision = run(IMPACT + [STABLE] * 5)[-1]
     assert decision.changed
     assert decision.reason.startswith("stable contact: |n^T xdot|=0.001 m/s < delta=0.01 m/s")
-    assert "f_n=40.0 N > 2.0 N for 0.004 s" in decision.reason
+    assert "in contact (f_n=40.0 N, phi=0.50 mm) for 0.004 s" in decision.reason
 
 
 def test_leaving_reasons_distinguish_transition_from_constrained() -> None:
@@ -333,3 +333,18 @@ def test_wall_shift_recovers_zeta_of_a_closer_wall() -> None:
 def test_wall_shift_rejects_bad_input(args: tuple, error: type, match: str) -> None:
     with pytest.raises(error, match=match):
         estimate_wall_shift_m(*args)
+
+
+def test_tip_held_on_the_estimated_wall_with_little_force_counts_as_contact() -> None:
+    # The transition law holds the tip on the estimated surface: f_n is below the contact
+    # threshold, but phi is within contact_distance_m, so the dwell completes.
+    held = (0.5, -0.0002, 0.001, False)
+    decisions = run([*IMPACT, *([held] * 5)])
+    assert decisions[-1].state.phase is Phase.CONSTRAINED
+    assert "phi=-0.20 mm" in decisions[-1].reason
+
+
+def test_tip_off_the_wall_with_little_force_is_not_in_contact() -> None:
+    away = (0.5, -0.002, 0.001, False)
+    decisions = run([*IMPACT, *([away] * 20)])
+    assert decisions[-1].state.phase is Phase.TRANSITION

@@ -1,0 +1,83 @@
+# The paper's setup (Section 4): ROS 2 parameter file of the four nodes.
+#
+# Numbers the paper gives: motor limits 245 / 40 N·m and 3 rev/s, 156,400 encoder counts
+# per revolution, F/T data at 3 kHz, desired normal force 45 N, zeta = 0, 2.5, 5 mm, three
+# CDABC cycles, the same gains in every run. Everything else (wall location, trajectory,
+# gains, thresholds, contact model) is a plausible choice of ours: see docs/parameters.md.
+#
+# `/**` holds the task every node must agree on; each node then has its own section.
+# Every node declares the whole `/**` table, so a key set here is valid for all of them.
+
+/**:
+  ros__parameters:
+    servo_rate_hz: 1000.0
+    ft_rate_hz: 3000.0
+    temperature_rate_hz: 10.0
+    mode: transition            # transition | direct (the paper's baseline)
+    wall_d_m: 0.55              # nominal wall, d of Fig. 2
+    wall_alpha_deg: 0.0         # alpha of Fig. 2
+    desired_force_n: 45.0
+    cycles: 3
+    # CDABC in wall coordinates (along the wall, standoff from the nominal wall)
+    c_along_m: 0.09
+    c_standoff_m: 0.06
+    d_along_m: -0.09
+    d_standoff_m: 0.06
+    a_along_m: -0.09
+    b_along_m: 0.09
+    rest_s: 0.5
+    cd_duration_s: 1.0
+    da_duration_s: 0.8
+    a_dwell_s: 0.3
+    ab_duration_s: 1.5
+    bc_duration_s: 0.8
+    elbow: right
+
+ft_sensor:
+  ros__parameters:
+    use_sim_time: true          # /clock comes from arm_sim
+    cutoff_hz: 200.0
+    tare_samples: 300
+    # tool + sensor flange below the gauge, from the URDF (docs/parameters.md)
+    tool_mass_kg: 0.8
+    tool_com_in_sensor_m: [0.003125, 0.0, -0.028125]
+    temperature_coefficients_per_k: [0.02, 0.02, 0.03, 0.0005, 0.0005, 0.0003]
+
+arm_sim:
+  ros__parameters:
+    zeta_mm: 0.0                # the true wall is this much closer than wall_d_m
+    physics_substeps: 3
+    restitution: 0.5
+    contact_stiffness_n_per_m: 15000.0   # 3 mm penetration at 45 N ("the tip seems to go into the surface")
+    contact_damping_ns_per_m: 50.0
+    lateral_friction: 0.05
+    encoder_counts_per_rev: 156400
+    velocity_filter_cutoff_hz: 50.0
+    seed: 0
+    tail_s: 0.5
+
+phase_supervisor:
+  ros__parameters:
+    use_sim_time: true          # /clock comes from arm_sim
+    impact_force_threshold_n: 5.0
+    impact_debounce_samples: 3
+    penetration_threshold_m: 0.002
+    contact_force_threshold_n: 2.0
+    contact_distance_m: 0.0005
+    normal_velocity_bound_mps: 0.02
+    dwell_s: 0.03
+    constrained_on_arrival: true
+
+surface_controller:
+  ros__parameters:
+    use_sim_time: true          # /clock comes from arm_sim
+    lambda_p_per_s: [30.0, 30.0]
+    lambda_i_per_s2: [0.0, 0.0]
+    f_v_nms_per_rad: [20.0, 5.0]
+    gamma: [50.0, 50.0, 50.0]
+    beta_0: [2.0, 0.15, 0.2]    # a deliberately imperfect estimate (URDF truth: 1.880, 0.182, 0.249)
+    lambda_tn_nm: 2.0
+    boundary_layer_radps: 0.0
+    beta_f: 0.05
+    force_integral_limit_ns: 20.0
+    torque_limit_nm: [245.0, 40.0]

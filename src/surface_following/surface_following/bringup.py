@@ -1,0 +1,281 @@
+"""bringup: start the four nodes as processes, wait for the graph, run, stop cleanly.
+
+The launch replacement (``ros2 launch`` is not available here). It starts ``arm_sim``,
+``ft_sensor``, ``phase_supervisor`` and ``surface_controller`` through their executables
+with the parameter file, waits until every expected publisher/subscriber pair has matched,
+calls ``/arm_sim/start``, waits for ``arm_sim`` to finish the scenario, then stops the
+others (SIGINT, escalating to SIGTERM and SIGKILL after a timeout). If a node exits early
+it stops the rest and exits non-zero, naming the node and showing its last log lines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import rclpy
+import yaml
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from surface_following import settings, topics
+from surface_following.isolation import claim_domain_id
+from surface_following.parameters import ParameterError, ParameterSpec
+
+PACKAGE = "surface_following"
+NODES = settings.NODE_NAMES
+
+# topic -> (publishers, subscribers) the graph needs before the run starts
+EXPECTED_MATCHES = {
+    topics.JOINT_STATES: (1, 3),
+    topics.FT_RAW: (1, 1),
+    topics.FT_TEMPERATURE: (1, 1),
+    topics.FT_WRENCH: (1, 2),
+    topics.SUPERVISOR_STATUS: (1, 1),
+    topics.JOINT_COMMANDS: (1, 1),
+}
+
+
+class BringupError(RuntimeError):
+    """The graph could not be formed or a node failed."""
+
+
+def node_specs() -> dict[str, tuple[ParameterSpec, ...]]:
+    """Each node's own parameter table (the shared table goes to every node)."""
+    return settings.NODE_TABLES
+
+
+def default_params_file() -> Path:
+    return Path(get_package_share_directory(PACKAGE)) / "config" / "paper.yaml"
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``key:=value`` (ROS style) with a YAML value."""
+    if ":=" not in text:
+        raise ParameterError(f"override {text!r} must be written key:=value")
+    key, raw = text.split(":=", 1)
+    return key.strip(), yaml.safe_load(raw)
+
+
+def overrides_yaml(overrides: Sequence[str]) -> dict:
+    """Place each ``key:=value`` in the section of the node(s) that declare ``key``.
+
+    ``node.key:=value`` targets one node. Unknown keys fail here, before any node starts.
+    """
+    specs = node_specs()
+    shared = {spec.name for spec in settings.SHARED}
+    document: dict[str, dict] = {}
+    for text in overrides:
+        key, value = parse_override(text)
+        node, _, name = key.rpartition(".")
+        if node and node not in specs:
+            raise ParameterError(f"override {text!r}: no node named {node!r} in {list(NODES)}")
+        owners = (
+            [node]
+            if node
+            else [n for n, table in specs.items() if name in {s.name for s in table}]
+        )
+        if name in shared:
+            owners = [node] if node else ["/**"]
+        elif not owners or name not in {s.name for s in specs.get(owners[0], ())}:
+            raise ParameterError(f"override {text!r}: no node declares parameter {name!r}")
+        for owner in owners:
+            document.setdefault(owner, {"ros__parameters": {}})["ros__parameters"][name] = value
+    return document
+
+
+@dataclass
+class Child:
+    """One node process and its log file."""
+
+    name: str
+    process: subprocess.Popen
+    log_path: Path
+    log_file: object = field(repr=False)
+
+    def tail(self, lines: int = 15) -> str:
+        self.log_file.flush()
+        text = self.log_path.read_text(errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+
+def executable(name: str) -> Path:
+    return Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE / name
+
+
+def start_nodes(param_files: Sequence[Path], log_dir: Path, extra: dict[str, list[str]]) -> list:
+    children = []
+    for name in NODES:
+        command = [str(executable(name)), "--ros-args"]
+        for path in param_files:
+            command += ["--params-file", str(path)]
+        command += extra.get(name, [])
+        log_path = log_dir / f"{name}.log"
+        log_file = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in stop()
+        process = subprocess.Popen(
+            command, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        children.append(Child(name, process, log_path, log_file))
+    return children
+
+
+def first_dead(children: Sequence[Child]) -> Child | None:
+    return next((c for c in children if c.process.poll() is not None), None)
+
+
+def stop(children: Sequence[Child], timeout_s: float = 5.0) -> None:
+    """SIGINT every live child, then SIGTERM, then SIGKILL, each after ``timeout_s``."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [c for c in children if c.process.poll() is None]
+        for child in alive:
+            child.process.send_signal(sig)
+        deadline = time.monotonic() + timeout_s
+        while alive and time.monotonic() < deadline:
+            alive = [c for c in alive if c.process.poll() is None]
+            time.sleep(0.02)
+        if not alive:
+            break
+    for child in children:
+        child.log_file.close()
+
+
+def graph_matched(node: Node, expected: dict[str, tuple[int, int]]) -> list[str]:
+    """Topics whose publisher/subscriber counts are still below what the run needs."""
+    missing = []
+    for topic, (publishers, subscribers) in expected.items():
+        have = (node.count_publishers(topic), node.count_subscribers(topic))
+        if have[0] < publishers or have[1] < subscribers:
+            missing.append(f"{topic} pubs {have[0]}/{publishers} subs {have[1]}/{subscribers}")
+    return missing
+
+
+def failure(child: Child) -> BringupError:
+    return BringupError(
+        f"node '{child.name}' exited early with code {child.process.returncode}; "
+        f"its last log lines:\n{child.tail()}"
+    )
+
+
+def run_graph(
+    param_files: Sequence[Path],
+    log_dir: Path,
+    expected: dict[str, tuple[int, int]] | None = None,
+    match_timeout_s: float = 30.0,
+    run_timeout_s: float = 3600.0,
+    extra_args: dict[str, list[str]] | None = None,
+    progress=None,
+) -> None:
+    """Form the graph, start the scenario, wait until arm_sim finishes; stop everything."""
+    expected = {**EXPECTED_MATCHES, **(expected or {})}
+    extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
+    children = start_nodes(param_files, log_dir, extra)
+    rclpy.init(args=[])
+    node = rclpy.create_node("bringup", start_parameter_services=False)
+    try:
+        deadline = time.monotonic() + match_timeout_s
+        while missing := graph_matched(node, expected):
+            if (dead := first_dead(children)) is not None:
+                raise failure(dead)
+            if time.monotonic() > deadline:
+                raise BringupError(f"graph did not match in {match_timeout_s} s: {missing}")
+            rclpy.spin_once(node, timeout_sec=0.05)
+        client = node.create_client(Trigger, topics.START_SERVICE)
+        if not client.wait_for_service(timeout_sec=match_timeout_s):
+            raise BringupError(f"service {topics.START_SERVICE} did not appear")
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=match_timeout_s)
+        if future.result() is None or not future.result().success:
+            raise BringupError(f"{topics.START_SERVICE} refused: {future.result()}")
+        arm_sim = children[0]
+        deadline = time.monotonic() + run_timeout_s
+        while arm_sim.process.poll() is None:
+            dead = first_dead(children[1:])
+            if dead is not None:
+                raise failure(dead)
+            if time.monotonic() > deadline:
+                raise BringupError(f"the run did not finish in {run_timeout_s} s")
+            if progress is not None:
+                progress()
+            time.sleep(0.05)
+        if arm_sim.process.returncode != 0:
+            raise failure(arm_sim)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        stop(children)
+
+
+def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:
+    """Expected matches raised by one subscriber per listed topic."""
+    expected: dict[str, tuple[int, int]] = {}
+    for topic in topic_names:
+        publishers, subscribers = expected.get(topic, EXPECTED_MATCHES.get(topic, (1, 0)))
+        expected[topic] = (publishers, subscribers + 1)
+    return expected
+
+
+def main(args: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bringup", description=__doc__.splitlines()[0])
+    parser.add_argument("--params-file", type=Path, default=None, help="parameter YAML")
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY:=VALUE",
+        help="override a parameter (node.key:=value for one node)",
+    )
+    parser.add_argument("--log-dir", type=Path, default=None, help="where node logs go")
+    parser.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help="run in this ROS domain (default: claim a free one, see README 'Isolation')",
+    )
+    parser.add_argument(
+        "--wait-subscriber",
+        action="append",
+        default=[],
+        metavar="TOPIC",
+        help="also wait for one more subscriber on TOPIC (a recorder, a probe) before start",
+    )
+    options = parser.parse_args(args)
+    try:
+        params = options.params_file or default_params_file()
+        if not params.is_file():
+            raise ParameterError(f"parameter file {params} does not exist")
+        if options.domain_id is None:
+            domain = claim_domain_id()
+        else:
+            domain = options.domain_id
+            os.environ["ROS_DOMAIN_ID"] = str(domain)
+        log_dir = options.log_dir or Path(tempfile.mkdtemp(prefix="surface_following-"))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        files = [params]
+        document = overrides_yaml(options.param)
+        if document:
+            override_path = log_dir / "overrides.yaml"
+            override_path.write_text(yaml.safe_dump(document))
+            files.append(override_path)
+        print(f"bringup: ROS_DOMAIN_ID={domain}, logs in {log_dir}", flush=True)
+        run_graph(files, log_dir, expected=extra_subscribers(options.wait_subscriber))
+    except (ParameterError, BringupError) as error:
+        print(f"bringup: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    print("bringup: run complete", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

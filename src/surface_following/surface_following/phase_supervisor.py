@@ -1,0 +1,85 @@
+"""phase_supervisor: the host — detects the impact, estimates the wall, switches the phase.
+
+Every servo step ``k`` it waits for ``/joint_states`` and ``/ft_sensor/wrench`` stamped
+``t_k``, runs the core's phase logic and publishes ``/phase_supervisor/status`` stamped
+``t_k`` (phase, reason, wall estimate) for the controller's step ``k+1``. On a change it
+also publishes ``/phase_supervisor/phase`` and ``/phase_supervisor/wall_estimate``
+(transient local, so a late ``echo`` still sees them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from surface_following import conversions, description, settings, topics
+from surface_following.lockstep import StampStore
+from surface_following.node_main import run_node
+from surface_following.parameters import declare_parameters
+from surface_following.qos import LATCHED, LOCKSTEP
+from surface_following_core.task import Supervisor
+
+
+class PhaseSupervisorNode(Node):
+    """Converts the step's joint state and wrench, calls the core, publishes the phase."""
+
+    def __init__(self) -> None:
+        super().__init__("phase_supervisor")
+        values = declare_parameters(self, settings.SHARED + settings.PHASE_SUPERVISOR)
+        name = self.get_name()
+        self._supervisor = settings.core_config(
+            name,
+            lambda: Supervisor(
+                arm=description.arm(),
+                nominal_wall=settings.nominal_wall(values),
+                trajectory_config=settings.trajectory_config(values),
+                phase_config=settings.phase_config(name, values),
+            ),
+        )
+        self._joints: StampStore[conversions.JointSample] = StampStore()
+        self._wrenches: StampStore[np.ndarray] = StampStore()
+        self._status = self.create_publisher(DiagnosticArray, topics.SUPERVISOR_STATUS, LOCKSTEP)
+        self._phase = self.create_publisher(String, topics.PHASE, LATCHED)
+        self._wall = self.create_publisher(PoseStamped, topics.WALL_ESTIMATE, LATCHED)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
+        self.create_subscription(WrenchStamped, topics.FT_WRENCH, self._on_wrench, LOCKSTEP)
+        self._publish_phase_and_wall(0)
+
+    def _on_joints(self, message: JointState) -> None:
+        sample = conversions.joint_sample(message)
+        self._joints.put(sample.stamp_ns, sample)
+        self._try_step(sample.stamp_ns)
+
+    def _on_wrench(self, message: WrenchStamped) -> None:
+        stamp_ns, values = conversions.wrench_values(message)
+        self._wrenches.put(stamp_ns, values)
+        self._try_step(stamp_ns)
+
+    def _try_step(self, stamp_ns: int) -> None:
+        joints, wrench = self._joints.get(stamp_ns), self._wrenches.get(stamp_ns)
+        if joints is None or wrench is None:
+            return
+        output = self._supervisor.step(stamp_ns, joints.position, joints.velocity, wrench[:3])
+        self._status.publish(conversions.supervisor_status(output))
+        if output.changed:
+            self.get_logger().info(f"{output.phase.value}: {output.reason}")
+            self._publish_phase_and_wall(stamp_ns)
+        self._joints.drop_before(stamp_ns + 1)
+        self._wrenches.drop_before(stamp_ns + 1)
+
+    def _publish_phase_and_wall(self, stamp_ns: int) -> None:
+        self._phase.publish(String(data=self._supervisor.phase.value))
+        wall = self._supervisor.geometry.wall
+        self._wall.publish(conversions.wall_pose(stamp_ns, wall.d_m, wall.alpha_rad))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PhaseSupervisorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
