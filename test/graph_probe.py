@@ -16,36 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchStamped
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState, Temperature
-from std_msgs.msg import String
 
 from surface_following import conversions, topics
 from surface_following.bringup import executable
-from surface_following.qos import LATCHED, LOCKSTEP
 
-TOPIC_TYPES = {
-    topics.CLOCK: Clock,
-    topics.JOINT_STATES: JointState,
-    topics.FT_RAW: WrenchStamped,
-    topics.FT_TEMPERATURE: Temperature,
-    topics.FT_WRENCH: WrenchStamped,
-    topics.SUPERVISOR_STATUS: DiagnosticArray,
-    topics.PHASE: String,
-    topics.WALL_ESTIMATE: PoseStamped,
-    topics.JOINT_COMMANDS: JointState,
-    topics.DESIRED_TIP: PointStamped,
-    topics.TRACKING_ERROR: JointState,
-    topics.BETA_HAT: Vector3Stamped,
-    topics.NORMAL: Vector3Stamped,
-    topics.TRUE_CONTACT: WrenchStamped,
-    topics.TRUE_TIP: PointStamped,
-}
+TOPIC_TYPES = {topic: message_type for topic, (message_type, _) in topics.GRAPH.items()}
 LATCHED_TOPICS = {topics.PHASE, topics.WALL_ESTIMATE}
 
 
@@ -98,7 +75,7 @@ def run_graph(overrides: list[str], timeout_s: float = 600.0) -> Capture:
     rclpy.init(context=context, args=[])
     node = rclpy.create_node("graph_probe", context=context, start_parameter_services=False)
     for topic, message_type in TOPIC_TYPES.items():
-        qos: QoSProfile = LATCHED if topic in LATCHED_TOPICS else LOCKSTEP
+        qos = topics.GRAPH[topic][1]
         node.create_subscription(
             message_type, topic, capture.payloads[topic].append, qos, raw=True
         )

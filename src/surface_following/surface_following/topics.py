@@ -1,4 +1,15 @@
-"""Topic names of the graph (documented in README, 'Interfaces')."""
+"""Topic names, types and QoS of the graph (README, 'Interfaces')."""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchStamped
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, Temperature
+from std_msgs.msg import String
+
+from surface_following.qos import LATCHED, LOCKSTEP
 
 CLOCK = "/clock"
 JOINT_STATES = "/joint_states"
@@ -15,5 +26,23 @@ BETA_HAT = "/surface_controller/beta_hat"
 NORMAL = "/surface_controller/normal"
 TRUE_CONTACT = "/arm_sim/contact_wrench"
 TRUE_TIP = "/arm_sim/tip"
-SIM_STATUS = "/arm_sim/status"
 START_SERVICE = "/arm_sim/start"
+
+# Every topic the graph publishes: (message type, QoS it is published with).
+GRAPH: dict[str, tuple[type, QoSProfile]] = {
+    CLOCK: (Clock, LOCKSTEP),
+    JOINT_STATES: (JointState, LOCKSTEP),
+    FT_RAW: (WrenchStamped, LOCKSTEP),
+    FT_TEMPERATURE: (Temperature, LOCKSTEP),
+    FT_WRENCH: (WrenchStamped, LOCKSTEP),
+    SUPERVISOR_STATUS: (DiagnosticArray, LOCKSTEP),
+    PHASE: (String, LATCHED),
+    WALL_ESTIMATE: (PoseStamped, LATCHED),
+    JOINT_COMMANDS: (JointState, LOCKSTEP),
+    DESIRED_TIP: (PointStamped, LOCKSTEP),
+    TRACKING_ERROR: (JointState, LOCKSTEP),
+    BETA_HAT: (Vector3Stamped, LOCKSTEP),
+    NORMAL: (Vector3Stamped, LOCKSTEP),
+    TRUE_CONTACT: (WrenchStamped, LOCKSTEP),
+    TRUE_TIP: (PointStamped, LOCKSTEP),
+}
