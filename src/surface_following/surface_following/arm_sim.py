@@ -24,6 +24,8 @@ from surface_following.plant import ArmPlant, StepResult
 from surface_following.qos import LOCKSTEP
 from surface_following_core.trajectory import CdabcTrajectory
 
+MATCH_SETTLE_POLLS = 10  # x 50 ms
+
 
 class ArmSimNode(Node):
     """Converts commands to torques for the plant and the plant's results to messages."""
@@ -52,6 +54,7 @@ class ArmSimNode(Node):
         )
         self._start_when_matched = values["start_when_matched"]
         self._step = -1  # not started
+        self._matched_polls = 0
         self.done = False
         self.exit_code = 0
         self._clock_publisher = self.create_publisher(Clock, topics.CLOCK, LOCKSTEP)
@@ -64,15 +67,16 @@ class ArmSimNode(Node):
         self.create_service(Trigger, topics.START_SERVICE, self._on_start)
         self._match_timer = self.create_timer(0.05, self._start_if_matched)
 
-    def _graph_ready(self) -> bool:
-        return (
-            self._joints.get_subscription_count() >= 3
-            and self._raw.get_subscription_count() >= 1
-            and self.count_publishers(topics.JOINT_COMMANDS) >= 1
-        )
-
     def _start_if_matched(self) -> None:
-        if self._start_when_matched and self._step < 0 and self._graph_ready():
+        """With ``start_when_matched``: start once the lockstep graph has been complete for
+        a settling period (discovery counts can run ahead of every pair's matching)."""
+        if not self._start_when_matched or self._step >= 0:
+            return
+        if topics.missing_matches(self, topics.LOCKSTEP_MATCHES):
+            self._matched_polls = 0
+            return
+        self._matched_polls += 1
+        if self._matched_polls >= MATCH_SETTLE_POLLS:
             self._begin()
 
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response):

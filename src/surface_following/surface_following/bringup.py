@@ -24,7 +24,6 @@ from pathlib import Path
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
-from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from surface_following import settings, topics
@@ -34,15 +33,7 @@ from surface_following.parameters import ParameterError, ParameterSpec
 PACKAGE = "surface_following"
 NODES = settings.NODE_NAMES
 
-# topic -> (publishers, subscribers) the graph needs before the run starts
-EXPECTED_MATCHES = {
-    topics.JOINT_STATES: (1, 3),
-    topics.FT_RAW: (1, 1),
-    topics.FT_TEMPERATURE: (1, 1),
-    topics.FT_WRENCH: (1, 2),
-    topics.SUPERVISOR_STATUS: (1, 1),
-    topics.JOINT_COMMANDS: (1, 1),
-}
+EXPECTED_MATCHES = topics.LOCKSTEP_MATCHES
 
 
 class BringupError(RuntimeError):
@@ -148,16 +139,6 @@ def stop(children: Sequence[Child], timeout_s: float = 5.0) -> None:
         child.log_file.close()
 
 
-def graph_matched(node: Node, expected: dict[str, tuple[int, int]]) -> list[str]:
-    """Topics whose publisher/subscriber counts are still below what the run needs."""
-    missing = []
-    for topic, (publishers, subscribers) in expected.items():
-        have = (node.count_publishers(topic), node.count_subscribers(topic))
-        if have[0] < publishers or have[1] < subscribers:
-            missing.append(f"{topic} pubs {have[0]}/{publishers} subs {have[1]}/{subscribers}")
-    return missing
-
-
 def failure(child: Child) -> BringupError:
     return BringupError(
         f"node '{child.name}' exited early with code {child.process.returncode}; "
@@ -182,7 +163,7 @@ def run_graph(
     node = rclpy.create_node("bringup", start_parameter_services=False)
     try:
         deadline = time.monotonic() + match_timeout_s
-        while missing := graph_matched(node, expected):
+        while missing := topics.missing_matches(node, expected):
             if (dead := first_dead(children)) is not None:
                 raise failure(dead)
             if time.monotonic() > deadline:

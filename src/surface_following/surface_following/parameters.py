@@ -8,10 +8,12 @@ message naming the node, the key, the value and the allowed range.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import sys
+from collections.abc import Iterable, MutableMapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -112,8 +114,32 @@ class ParameterSpec:
         return value
 
 
-def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, Any]:
+def command_line_parameters(argv: Sequence[str]) -> dict[str, Any]:
+    """``-p name:=value`` / ``--param name:=value`` pairs after ``--ros-args`` (YAML values)."""
+    values: dict[str, Any] = {}
+    inside = False
+    args = list(argv)
+    for i, arg in enumerate(args):
+        if arg == "--ros-args":
+            inside = True
+        elif arg == "--":
+            inside = False
+        elif inside and arg in ("-p", "--param") and i + 1 < len(args):
+            name, sep, raw = args[i + 1].partition(":=")
+            if sep:
+                values[name] = yaml.safe_load(raw)
+    return values
+
+
+def declare_parameters(
+    node: Node, specs: Iterable[ParameterSpec], argv: Sequence[str] | None = None
+) -> dict[str, Any]:
     """Declare every spec on ``node`` and return the checked values by name.
+
+    ``-p name:=value`` on the command line (``argv``, default ``sys.argv``) overrides the
+    parameter file even where the file sets the key in the node's own section: rcl ranks a
+    node's section above ``-p`` (which it files under ``/**``), which is not what a user
+    typing an override expects.
 
     Raises:
         ParameterError: for an override (YAML or ``-p``) that no spec declares, a wrong
@@ -122,7 +148,9 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, 
     table = {spec.name: spec for spec in specs}
     # rclpy keeps YAML and command-line values in this mapping until they are declared;
     # it has no public accessor, and undeclared keys would otherwise be ignored silently.
-    overrides: Mapping[str, Parameter] = node._parameter_overrides
+    overrides: MutableMapping[str, Parameter] = node._parameter_overrides
+    for name, value in command_line_parameters(sys.argv if argv is None else argv).items():
+        overrides[name] = Parameter(name, value=value)
     unknown = sorted(set(overrides) - set(table) - BUILTIN_PARAMETERS)
     if unknown:
         raise ParameterError(

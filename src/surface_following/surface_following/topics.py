@@ -46,3 +46,23 @@ GRAPH: dict[str, tuple[type, QoSProfile]] = {
     TRUE_CONTACT: (WrenchStamped, LOCKSTEP),
     TRUE_TIP: (PointStamped, LOCKSTEP),
 }
+
+# topic -> (publishers, subscribers) the four nodes need matched before a run may start
+LOCKSTEP_MATCHES: dict[str, tuple[int, int]] = {
+    JOINT_STATES: (1, 3),
+    FT_RAW: (1, 1),
+    FT_TEMPERATURE: (1, 1),
+    FT_WRENCH: (1, 2),
+    SUPERVISOR_STATUS: (1, 1),
+    JOINT_COMMANDS: (1, 1),
+}
+
+
+def missing_matches(node, expected: dict[str, tuple[int, int]]) -> list[str]:
+    """Topics whose publisher/subscriber counts seen by ``node`` are below ``expected``."""
+    missing = []
+    for topic, (publishers, subscribers) in expected.items():
+        have = (node.count_publishers(topic), node.count_subscribers(topic))
+        if have[0] < publishers or have[1] < subscribers:
+            missing.append(f"{topic} pubs {have[0]}/{publishers} subs {have[1]}/{subscribers}")
+    return missing
