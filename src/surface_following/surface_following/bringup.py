@@ -17,16 +17,18 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from surface_following import settings, topics
+from surface_following import conversions, settings, topics
 from surface_following.isolation import claim_domain_id
 from surface_following.parameters import ParameterError, ParameterSpec
 
@@ -34,6 +36,7 @@ PACKAGE = "surface_following"
 NODES = settings.NODE_NAMES
 
 EXPECTED_MATCHES = topics.LOCKSTEP_MATCHES
+PROGRESS = qos_profile_sensor_data  # best effort, depth 5: progress needs only the latest
 
 
 class BringupError(RuntimeError):
@@ -153,14 +156,25 @@ def run_graph(
     match_timeout_s: float = 30.0,
     run_timeout_s: float = 3600.0,
     extra_args: dict[str, list[str]] | None = None,
-    progress=None,
+    progress: Callable[[int], None] | None = None,
+    settle_s: float = 0.5,
 ) -> None:
-    """Form the graph, start the scenario, wait until arm_sim finishes; stop everything."""
+    """Form the graph, start the scenario, wait until arm_sim finishes; stop everything.
+
+    ``progress(sim_time_ns)`` is called about every 50 ms while the run goes on. After the
+    discovery counts are complete the graph gets ``settle_s`` for every pair to match.
+    """
     expected = {**EXPECTED_MATCHES, **(expected or {})}
     extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
     children = start_nodes(param_files, log_dir, extra)
     rclpy.init(args=[])
     node = rclpy.create_node("bringup", start_parameter_services=False)
+    sim_time_ns = [0]
+
+    def on_clock(message: Clock) -> None:
+        sim_time_ns[0] = conversions.from_time(message.clock)
+
+    node.create_subscription(Clock, topics.CLOCK, on_clock, PROGRESS)
     try:
         deadline = time.monotonic() + match_timeout_s
         while missing := topics.missing_matches(node, expected):
@@ -169,6 +183,7 @@ def run_graph(
             if time.monotonic() > deadline:
                 raise BringupError(f"graph did not match in {match_timeout_s} s: {missing}")
             rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(settle_s)
         client = node.create_client(Trigger, topics.START_SERVICE)
         if not client.wait_for_service(timeout_sec=match_timeout_s):
             raise BringupError(f"service {topics.START_SERVICE} did not appear")
@@ -184,9 +199,9 @@ def run_graph(
                 raise failure(dead)
             if time.monotonic() > deadline:
                 raise BringupError(f"the run did not finish in {run_timeout_s} s")
+            rclpy.spin_once(node, timeout_sec=0.05)
             if progress is not None:
-                progress()
-            time.sleep(0.05)
+                progress(sim_time_ns[0])
         if arm_sim.process.returncode != 0:
             raise failure(arm_sim)
     finally:
