@@ -10,6 +10,7 @@ import pytest
 from graph_probe import Capture, run_graph
 
 from surface_following import inprocess, topics
+from surface_following.bringup import parse_override
 
 NORMAL = np.array([1.0, 0.0])  # the paper.yaml wall: alpha = 0
 F_ND = 45.0
@@ -99,3 +100,30 @@ def test_smooth_landing_without_uncertainty_settles_at_45_n() -> None:
     t, f_n = capture.true_normal_force(NORMAL)
     late = (t > leave - 0.3) & (t < leave - 0.05)
     assert np.all(np.abs(f_n[late] - F_ND) < 0.1 * F_ND)
+
+
+def test_republished_steps_change_no_result() -> None:
+    # Republishing every step whose command is 10 ms late (wall time) makes repeats
+    # frequent; every node answers a repeat from its cache, so the torques still equal
+    # the in-process reference exactly.
+    short = [
+        "cycles:=1",
+        "zeta_mm:=5.0",
+        "rest_s:=0.1",
+        "cd_duration_s:=0.3",
+        "da_duration_s:=0.4",
+        "a_dwell_s:=0.1",
+        "ab_duration_s:=0.3",
+        "bc_duration_s:=0.3",
+    ]
+    capture = run_graph([*short, "arm_sim.retransmit_after_s:=0.01"])
+    assert capture.returncode == 0, capture.output
+    overrides = dict(parse_override(text) for text in short)
+    values = inprocess.values_from_params_file(inprocess.default_params_file(), overrides)
+    reference = inprocess.run(values).arrays()
+    stamps, torques = capture.torques()
+    unique, first = np.unique(stamps, return_index=True)
+    n = min(len(unique), len(reference["stamp_ns"]))
+    assert n > 1500
+    np.testing.assert_array_equal(unique[:n], reference["stamp_ns"][:n])
+    np.testing.assert_array_equal(torques[first][:n], reference["tau_nm"][:n])

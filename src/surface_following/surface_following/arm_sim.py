@@ -10,6 +10,8 @@ with ``start_when_matched``) and the node exits when the scenario is over.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.node import Node
@@ -25,6 +27,7 @@ from surface_following.qos import LOCKSTEP
 from surface_following_core.trajectory import CdabcTrajectory
 
 MATCH_SETTLE_POLLS = 10  # x 50 ms
+RETRANSMIT_CHECK_S = 0.1
 
 
 class ArmSimNode(Node):
@@ -55,6 +58,10 @@ class ArmSimNode(Node):
         self._start_when_matched = values["start_when_matched"]
         self._step = -1  # not started
         self._matched_polls = 0
+        self._recent: list[StepResult] = []
+        self._published_at = 0.0
+        self._retransmit_after_s = values["retransmit_after_s"]
+        self.retransmissions = 0
         self.done = False
         self.exit_code = 0
         self._clock_publisher = self.create_publisher(Clock, topics.CLOCK, LOCKSTEP)
@@ -90,7 +97,32 @@ class ArmSimNode(Node):
         self._match_timer.cancel()
         self._step = 0
         self.get_logger().info(f"run starts: {self._last_step} servo steps")
-        self._publish(self._plant.initial_result())
+        self._advance(self._plant.initial_result())
+        self.create_timer(RETRANSMIT_CHECK_S, self._retransmit_if_stalled)
+
+    def _advance(self, result: StepResult) -> None:
+        self._recent = [*self._recent[-1:], result]
+        self._published_at = time.monotonic()
+        self._publish(result)
+
+    def _retransmit_if_stalled(self) -> None:
+        """Publish the last two steps again when their command is overdue.
+
+        A message lost in transit (typically while DDS is still matching at the start)
+        would stall the lockstep; every node answers a repeated input with the output it
+        cached for that stamp, so a repeat changes no result.
+        """
+        if self.done or time.monotonic() - self._published_at < self._retransmit_after_s:
+            return
+        self.retransmissions += 1
+        self.get_logger().warn(
+            f"no command for step {self._step} after {self._retransmit_after_s} s: "
+            f"republishing steps {[r.time_ns for r in self._recent]} "
+            f"(retransmission {self.retransmissions})"
+        )
+        self._published_at = time.monotonic()
+        for result in self._recent:
+            self._publish(result)
 
     def _on_command(self, message: JointState) -> None:
         command = conversions.joint_sample(message)
@@ -101,7 +133,7 @@ class ArmSimNode(Node):
             self.done = True
             return
         self._step += 1
-        self._publish(self._plant.step(command.effort))
+        self._advance(self._plant.step(command.effort))
 
     def _publish(self, result: StepResult) -> None:
         stamp = result.time_ns

@@ -15,7 +15,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 
 from surface_following import conversions, settings, topics
-from surface_following.lockstep import StampStore
+from surface_following.lockstep import RecentAnswers, StampStore
 from surface_following.node_main import run_node
 from surface_following.parameters import declare_parameters
 from surface_following.qos import LOCKSTEP
@@ -40,6 +40,8 @@ class FtSensorNode(Node):
         self._rotations: StampStore[np.ndarray] = StampStore()
         self._pending: list[tuple[int, np.ndarray]] = []
         self._temperatures: StampStore[float] = StampStore()
+        self._answers: RecentAnswers[WrenchStamped] = RecentAnswers(size=256)
+        self._last_queued_ns = -1
         self._publisher = self.create_publisher(WrenchStamped, topics.FT_WRENCH, LOCKSTEP)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
         self.create_subscription(WrenchStamped, topics.FT_RAW, self._on_raw, LOCKSTEP)
@@ -55,12 +57,23 @@ class FtSensorNode(Node):
         sample = conversions.joint_sample(message)
         self._rotations.put(sample.stamp_ns, sensor_rotation(sample.position))
         if sample.stamp_ns == 0:  # no sample before the first step: report zero
-            self._publisher.publish(conversions.wrench(0, np.zeros(6), conversions.BASE_FRAME))
+            self._answer(0, np.zeros(6))
         self._drain()
 
     def _on_raw(self, message: WrenchStamped) -> None:
-        self._pending.append(conversions.wrench_values(message))
+        stamp_ns, raw = conversions.wrench_values(message)
+        if stamp_ns <= self._last_queued_ns:  # a repeat: answer it again, never re-filter
+            if (answer := self._answers.get(stamp_ns)) is not None:
+                self._publisher.publish(answer)
+            return
+        self._last_queued_ns = stamp_ns
+        self._pending.append((stamp_ns, raw))
         self._drain()
+
+    def _answer(self, stamp_ns: int, wrench_in_base: np.ndarray) -> None:
+        message = conversions.wrench(stamp_ns, wrench_in_base, conversions.BASE_FRAME)
+        self._answers.put(stamp_ns, message)
+        self._publisher.publish(message)
 
     def _drain(self) -> None:
         """Process pending samples in order while their orientation and temperature are known."""
@@ -74,8 +87,7 @@ class FtSensorNode(Node):
                 return
             self._pending.pop(0)
             result = self._pipeline.step(raw, rotation, temperature_c)
-            wrench = conversions.wrench(stamp_ns, result.wrench_in_base, conversions.BASE_FRAME)
-            self._publisher.publish(wrench)
+            self._answer(stamp_ns, result.wrench_in_base)
             self._rotations.drop_before(step_ns)
             self._temperatures.drop_before(temperature_ns)
 

@@ -118,3 +118,24 @@ class StampStore(Generic[T]):
 
     def stamps(self) -> list[int]:
         return sorted(self._items)
+
+
+class RecentAnswers(Generic[T]):
+    """The outputs a node published for its last ``size`` input stamps.
+
+    When ``arm_sim`` republishes a step (a message was lost), a node that already answered
+    that stamp publishes the cached answer again instead of computing it twice, so a
+    repeat never changes a result.
+    """
+
+    def __init__(self, size: int = 64) -> None:
+        self._items: dict[int, T] = {}
+        self._size = size
+
+    def put(self, stamp_ns: int, item: T) -> None:
+        self._items[stamp_ns] = item
+        if len(self._items) > self._size:
+            del self._items[next(iter(self._items))]
+
+    def get(self, stamp_ns: int) -> T | None:
+        return self._items.get(stamp_ns)

@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from surface_following import conversions, description, settings, topics
-from surface_following.lockstep import StampStore
+from surface_following.lockstep import RecentAnswers, StampStore
 from surface_following.node_main import run_node
 from surface_following.parameters import declare_parameters
 from surface_following.qos import LATCHED, LOCKSTEP
@@ -42,6 +42,8 @@ class PhaseSupervisorNode(Node):
         )
         self._joints: StampStore[conversions.JointSample] = StampStore()
         self._wrenches: StampStore[np.ndarray] = StampStore()
+        self._answers: RecentAnswers[DiagnosticArray] = RecentAnswers()
+        self._last_ns = -1
         self._status = self.create_publisher(DiagnosticArray, topics.SUPERVISOR_STATUS, LOCKSTEP)
         self._phase = self.create_publisher(String, topics.PHASE, LATCHED)
         self._wall = self.create_publisher(PoseStamped, topics.WALL_ESTIMATE, LATCHED)
@@ -60,11 +62,18 @@ class PhaseSupervisorNode(Node):
         self._try_step(stamp_ns)
 
     def _try_step(self, stamp_ns: int) -> None:
+        if stamp_ns <= self._last_ns:  # a repeated input: repeat the answer
+            if (answer := self._answers.get(stamp_ns)) is not None:
+                self._status.publish(answer)
+            return
         joints, wrench = self._joints.get(stamp_ns), self._wrenches.get(stamp_ns)
         if joints is None or wrench is None:
             return
         output = self._supervisor.step(stamp_ns, joints.position, joints.velocity, wrench[:3])
-        self._status.publish(conversions.supervisor_status(output))
+        self._last_ns = stamp_ns
+        status = conversions.supervisor_status(output)
+        self._answers.put(stamp_ns, status)
+        self._status.publish(status)
         if output.changed:
             self.get_logger().info(f"{output.phase.value}: {output.reason}")
             self._publish_phase_and_wall(stamp_ns)

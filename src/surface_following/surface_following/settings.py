@@ -360,6 +360,13 @@ ARM_SIM = (
     S("seed", 0, "Seed of the sensor noise.", 0, 2**31 - 1),
     S("tail_s", 0.5, "Simulated time after the trajectory ends [s].", 0.0, 3600.0),
     S(
+        "retransmit_after_s",
+        1.0,
+        "Republish the last two steps when their command is this late (wall time) [s].",
+        0.01,
+        60.0,
+    ),
+    S(
         "start_when_matched",
         True,
         "Start as soon as the other three nodes have matched (else wait for /arm_sim/start).",

@@ -16,7 +16,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from surface_following import conversions, description, settings, topics
-from surface_following.lockstep import StampStore
+from surface_following.lockstep import RecentAnswers, StampStore
 from surface_following.node_main import run_node
 from surface_following.parameters import declare_parameters
 from surface_following.qos import LOCKSTEP
@@ -47,6 +47,7 @@ class SurfaceControllerNode(Node):
         self._statuses: StampStore[conversions.SupervisorStatus] = StampStore()
         self._wrenches: StampStore[np.ndarray] = StampStore()
         self._next_ns = 0
+        self._answers: RecentAnswers[JointState] = RecentAnswers()
         self._command = self.create_publisher(JointState, topics.JOINT_COMMANDS, LOCKSTEP)
         self._desired = self.create_publisher(PointStamped, topics.DESIRED_TIP, LOCKSTEP)
         self._tracking = self.create_publisher(JointState, topics.TRACKING_ERROR, LOCKSTEP)
@@ -60,6 +61,10 @@ class SurfaceControllerNode(Node):
 
     def _on_joints(self, message: JointState) -> None:
         sample = conversions.joint_sample(message)
+        if sample.stamp_ns < self._next_ns:  # arm_sim repeated a step: repeat its command
+            if (answer := self._answers.get(sample.stamp_ns)) is not None:
+                self._command.publish(answer)
+            return
         self._joints.put(sample.stamp_ns, sample)
         self._try_step()
 

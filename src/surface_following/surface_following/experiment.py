@@ -1,0 +1,192 @@
+"""experiment: the paper's Section 4.2 sweep, recorded as rosbag2 bags and reported.
+
+Default: ζ ∈ {0, 2.5, 5} mm × {direct switch, transition control}, three CDABC cycles,
+45 N, the gains of config/paper.yaml in every run. Each run forms the real node graph
+(bringup) with a recorder, and writes ``bags/<sweep>/<run>/`` with the run's parameters
+next to the bag; at the end the report is generated from the bags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import yaml
+
+from surface_following import __version__, topics
+from surface_following.bringup import (
+    BringupError,
+    default_params_file,
+    executable,
+    extra_subscribers,
+    overrides_yaml,
+    parse_override,
+    run_graph,
+)
+from surface_following.inprocess import values_from_params_file
+from surface_following.isolation import claim_domain_id
+from surface_following.parameters import ParameterError
+
+MODES = ("direct", "transition")
+RECORDED = tuple(topics.GRAPH)
+SIDECAR = "params.yaml"
+
+
+class ExperimentError(RuntimeError):
+    """A run of the sweep failed; the message names the run."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One (ζ, mode) case of the sweep."""
+
+    zeta_mm: float
+    mode: str
+
+    @property
+    def name(self) -> str:
+        return f"zeta_{self.zeta_mm:g}mm_{self.mode}".replace(".", "p")
+
+    def overrides(self) -> list[str]:
+        return [f"zeta_mm:={self.zeta_mm!r}", f"mode:={self.mode}"]
+
+
+def plan(zetas: list[float], modes: list[str]) -> list[Run]:
+    return [Run(float(zeta), mode) for zeta in zetas for mode in modes]
+
+
+def record_command(run_dir: Path, params_file: Path) -> list[str]:
+    command = [str(executable("record")), "-o", str(run_dir), "--params-file", str(params_file)]
+    return [*command, *RECORDED]
+
+
+def stop_recorder(recorder: subprocess.Popen, timeout_s: float = 30.0) -> int:
+    """SIGINT the recorder and wait: it closes the bag cleanly."""
+    recorder.send_signal(signal.SIGINT)
+    try:
+        return recorder.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        recorder.kill()
+        recorder.wait()
+        raise ExperimentError(f"the recorder did not stop within {timeout_s} s") from None
+
+
+def run_one(
+    run: Run,
+    sweep_dir: Path,
+    params_file: Path,
+    overrides: list[str],
+    announce: str,
+) -> dict:
+    """Run one case with a recorder; return its summary (wall time, sim time)."""
+    run_dir = sweep_dir / run.name
+    if run_dir.exists():
+        raise ExperimentError(f"{run_dir} already exists; choose another --name")
+    log_dir = sweep_dir / "logs" / run.name
+    log_dir.mkdir(parents=True, exist_ok=True)
+    all_overrides = [*overrides, *run.overrides()]
+    by_key = {key.rpartition(".")[2]: value for key, value in map(parse_override, all_overrides)}
+    values = values_from_params_file(params_file, by_key)
+    run_params = log_dir / SIDECAR
+    run_params.write_text(yaml.safe_dump({"software_version": __version__, **values}))
+    override_file = log_dir / "overrides.yaml"
+    override_file.write_text(yaml.safe_dump(overrides_yaml(all_overrides)))
+    recorder_log = open(log_dir / "record.log", "w", encoding="utf-8")  # noqa: SIM115
+    recorder = subprocess.Popen(
+        record_command(run_dir, run_params),
+        stdout=recorder_log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    started = time.monotonic()
+    end_s = [0.0]
+
+    def progress(sim_time_ns: int) -> None:
+        wall = time.monotonic() - started
+        sim = sim_time_ns * 1e-9
+        end_s[0] = sim
+        rtf = sim / wall if wall > 0 else 0.0
+        print(f"\r{announce}  sim {sim:6.2f} s  real-time factor {rtf:4.2f}", end="", flush=True)
+
+    try:
+        run_graph(
+            [params_file, override_file],
+            log_dir,
+            expected=extra_subscribers(RECORDED),
+            progress=progress,
+        )
+    except BringupError as error:
+        raise ExperimentError(f"run {run.name}: {error}") from error
+    finally:
+        code = stop_recorder(recorder)
+        recorder_log.close()
+    print()
+    if code != 0:
+        raise ExperimentError(f"run {run.name}: the recorder exited with code {code}")
+    (run_dir / SIDECAR).write_text(run_params.read_text())
+    wall = time.monotonic() - started
+    return {"run": run.name, "wall_s": wall, "sim_s": end_s[0], "bag": str(run_dir)}
+
+
+def main(args: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="experiment", description=__doc__.splitlines()[0])
+    parser.add_argument("--zeta-mm", type=float, nargs="+", default=[0.0, 2.5, 5.0])
+    parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
+    parser.add_argument("--cycles", type=int, default=3)
+    parser.add_argument("--name", default=None, help="sweep name (default: date and time)")
+    parser.add_argument("--bags", type=Path, default=Path("bags"), help="where sweeps go")
+    parser.add_argument("--params-file", type=Path, default=None)
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY:=VALUE",
+        help="override a parameter in every run (e.g. da_duration_s:=0.4, restitution:=0.3)",
+    )
+    parser.add_argument("--no-report", action="store_true", help="skip the report")
+    options = parser.parse_args(args)
+    if options.cycles < 1:
+        parser.error(f"--cycles must be >= 1, got {options.cycles}")
+    name = options.name or datetime.now(UTC).strftime("sweep_%Y%m%d_%H%M%S")
+    sweep_dir = options.bags / name
+    try:
+        params_file = options.params_file or default_params_file()
+        if not params_file.is_file():
+            raise ParameterError(f"parameter file {params_file} does not exist")
+        overrides = [*options.param, f"cycles:={options.cycles}"]
+        overrides_yaml(overrides)  # unknown keys fail before anything starts
+        runs = plan(options.zeta_mm, options.modes)
+        domain = claim_domain_id()
+        sweep_dir.mkdir(parents=True, exist_ok=True)
+        print(f"experiment: {len(runs)} runs into {sweep_dir} (ROS_DOMAIN_ID={domain})")
+        started = time.monotonic()
+        summaries = []
+        for i, run in enumerate(runs, start=1):
+            announce = f"run {i}/{len(runs)} {run.name:<24}"
+            summaries.append(run_one(run, sweep_dir, params_file, overrides, announce))
+        total = time.monotonic() - started
+    except (ParameterError, ExperimentError) as error:
+        print(f"\nexperiment: error: {error}", file=sys.stderr)
+        return 1
+    print(f"{'run':<26} {'sim s':>7} {'wall s':>7} {'RTF':>5}")
+    for summary in summaries:
+        rtf = summary["sim_s"] / summary["wall_s"]
+        print(
+            f"{summary['run']:<26} {summary['sim_s']:>7.2f} {summary['wall_s']:>7.1f} {rtf:>5.2f}"
+        )
+    print(f"sweep wall time {total:.1f} s; bags in {sweep_dir}")
+    if options.no_report:
+        return 0
+    report = subprocess.run([str(executable("report")), str(sweep_dir)], check=False)
+    return report.returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main())
