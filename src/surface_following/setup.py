@@ -13,6 +13,14 @@ EXECUTABLES = {
     "phase_supervisor": "surface_following.phase_supervisor:main",
     "surface_controller": "surface_following.surface_controller:main",
     "bringup": "surface_following.bringup:main",
+    "experiment": "surface_following.experiment:main",
+    "record": "surface_following.record:main",
+    "replay": "surface_following.replay:main",
+    "report": "surface_following.report:main",
+    "bag": "surface_following.bag:main",
+    "topics": "surface_following.inspect_tools:topics_main",
+    "echo": "surface_following.inspect_tools:echo_main",
+    "hz": "surface_following.inspect_tools:hz_main",
 }
 
 setup(

@@ -107,12 +107,17 @@ def run_one(
     started = time.monotonic()
     end_s = [0.0]
 
+    shown = [0.0]
+    interactive = sys.stdout.isatty()
+
     def progress(sim_time_ns: int) -> None:
         wall = time.monotonic() - started
-        sim = sim_time_ns * 1e-9
-        end_s[0] = sim
-        rtf = sim / wall if wall > 0 else 0.0
-        print(f"\r{announce}  sim {sim:6.2f} s  real-time factor {rtf:4.2f}", end="", flush=True)
+        end_s[0] = sim_time_ns * 1e-9
+        if wall - shown[0] < (0.5 if interactive else 10.0):
+            return
+        shown[0] = wall
+        line = f"{announce}  sim {end_s[0]:6.2f} s  real-time factor {end_s[0] / wall:4.2f}"
+        print(f"\r{line}" if interactive else line, end="" if interactive else "\n", flush=True)
 
     try:
         run_graph(
