@@ -107,7 +107,7 @@ def run_one(
     started = time.monotonic()
     end_s = [0.0]
 
-    shown = [0.0]
+    shown = [float("-inf")]  # the first call always prints
     interactive = sys.stdout.isatty()
 
     def progress(sim_time_ns: int) -> None:
