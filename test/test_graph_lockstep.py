@@ -79,19 +79,6 @@ def test_graph_torques_equal_the_in_process_reference(transition_5mm, tmp_path) 
     np.testing.assert_array_equal(torques[:n], reference["tau_nm"][:n])
 
 
-def test_two_runs_publish_identical_payloads(transition_5mm) -> None:
-    again = run_graph(["cycles:=1", "zeta_mm:=5.0", "mode:=transition"])
-    assert again.returncode == 0, again.output
-    for topic in transition_5mm.payloads:
-        if topic == topics.CLOCK:
-            continue
-        # Compare decoded payloads: CDR alignment padding after strings is not initialised
-        # by the serializer, so raw bytes may differ where no field does.
-        first, second = transition_5mm.messages(topic), again.messages(topic)
-        assert len(first) == len(second), topic
-        assert first == second, topic
-
-
 def test_smooth_landing_without_uncertainty_settles_at_45_n() -> None:
     capture = run_graph(["cycles:=1", "zeta_mm:=0.0", "mode:=transition"])
     assert capture.returncode == 0, capture.output
@@ -102,26 +89,50 @@ def test_smooth_landing_without_uncertainty_settles_at_45_n() -> None:
     assert np.all(np.abs(f_n[late] - F_ND) < 0.1 * F_ND)
 
 
-def test_republished_steps_change_no_result() -> None:
-    # Republishing every step whose command is 10 ms late (wall time) makes repeats
-    # frequent; every node answers a repeat from its cache, so the torques still equal
-    # the in-process reference exactly.
-    short = [
-        "cycles:=1",
-        "zeta_mm:=5.0",
-        "rest_s:=0.1",
-        "cd_duration_s:=0.3",
-        "da_duration_s:=0.4",
-        "a_dwell_s:=0.1",
-        "ab_duration_s:=0.3",
-        "bc_duration_s:=0.3",
-    ]
-    capture = run_graph([*short, "arm_sim.retransmit_after_s:=0.01"])
-    assert capture.returncode == 0, capture.output
-    overrides = dict(parse_override(text) for text in short)
+SHORT = [
+    "cycles:=1",
+    "zeta_mm:=5.0",
+    "rest_s:=0.1",
+    "cd_duration_s:=0.3",
+    "da_duration_s:=0.4",
+    "a_dwell_s:=0.1",
+    "ab_duration_s:=0.3",
+    "bc_duration_s:=0.3",
+]
+
+
+@pytest.fixture(scope="module")
+def short_runs() -> tuple[Capture, Capture]:
+    """The same short run twice; the second republishes any step 10 ms late (wall time)."""
+    plain = run_graph(SHORT)
+    assert plain.returncode == 0, plain.output
+    repeated = run_graph([*SHORT, "arm_sim.retransmit_after_s:=0.01"])
+    assert repeated.returncode == 0, repeated.output
+    return plain, repeated
+
+
+def test_two_runs_publish_identical_payloads(short_runs) -> None:
+    plain, _ = short_runs
+    again = run_graph(SHORT)
+    assert again.returncode == 0, again.output
+    for topic in plain.payloads:
+        if topic == topics.CLOCK:
+            continue
+        # Compare decoded payloads: CDR alignment padding after strings is not initialised
+        # by the serializer, so raw bytes may differ where no field does.
+        first, second = plain.messages(topic), again.messages(topic)
+        assert len(first) == len(second), topic
+        assert first == second, topic
+
+
+def test_republished_steps_change_no_result(short_runs) -> None:
+    # Republishing makes repeats frequent; every node answers a repeat from its cache, so
+    # the torques still equal the in-process reference exactly.
+    _, repeated = short_runs
+    overrides = dict(parse_override(text) for text in SHORT)
     values = inprocess.values_from_params_file(inprocess.default_params_file(), overrides)
     reference = inprocess.run(values).arrays()
-    stamps, torques = capture.torques()
+    stamps, torques = repeated.torques()
     unique, first = np.unique(stamps, return_index=True)
     n = min(len(unique), len(reference["stamp_ns"]))
     assert n > 1500
