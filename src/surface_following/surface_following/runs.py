@@ -101,6 +101,10 @@ _CYCLE_KEYS = (
 STATUS_NAME = "phase_supervisor"
 
 
+# Lockstep repeats are rare (a lost message at start-up); more than this is not a repeat.
+MAX_REPEATED_FRACTION = 0.05
+
+
 class RunDataError(ValueError):
     """A bag cannot be loaded as a run; the message names the bag and what is wrong."""
 
@@ -684,15 +688,20 @@ class _Decoder:
         return self.messages(topic)
 
     def order(self, topic: str, stamps: np.ndarray) -> np.ndarray:
-        """Stable sort order of the stamps; duplicate stamps are refused."""
+        """Indices of the messages sorted by stamp, each stamp once.
+
+        ``arm_sim`` republishes an overdue lockstep step and every node answers the repeat
+        with its cached message, so a few stamps may appear twice with the same content:
+        the first copy is kept. Many repeated stamps mean two runs in one bag: refused.
+        """
         order = np.argsort(stamps, kind="stable")
-        duplicate = np.flatnonzero(np.diff(stamps[order]) == 0)
-        if duplicate.size:
+        repeated = np.flatnonzero(np.diff(stamps[order]) == 0) + 1
+        if repeated.size > MAX_REPEATED_FRACTION * max(len(stamps), 1):
             raise BagReadError(
-                f"{self.bag_dir}: topic {topic} has two messages stamped "
-                f"{int(stamps[order][duplicate[0]])} ns (two runs in one bag?)"
+                f"{self.bag_dir}: topic {topic} has {repeated.size} repeated stamps of "
+                f"{len(stamps)}, e.g. {int(stamps[order][repeated[0]])} ns (two runs in one bag?)"
             )
-        return order
+        return np.delete(order, repeated)
 
     def stamped(self, topic: str) -> tuple[np.ndarray, list[Any]]:
         """Messages sorted by header stamp (stable), checked for duplicate stamps."""

@@ -288,6 +288,7 @@ def write_bag(
     retype: Mapping[str, str] | None = None,
     joint_names=("joint1", "joint2"),
     duplicate: str | None = None,
+    run_twice: str | None = None,
     drop: Mapping[str, Iterable[int]] | None = None,
     vary_frames: bool = False,
 ) -> Path:
@@ -301,7 +302,8 @@ def write_bag(
         omit: topics left out.
         retype: ``{topic: msgtype}``: record the topic with another type (a PointStamped).
         joint_names: order of the joint names in ``/joint_states``.
-        duplicate: a topic whose first message is written twice.
+        duplicate: a topic whose first message is written twice (a lockstep repeat).
+        run_twice: a topic whose every message is written twice (two runs in one bag).
         drop: ``{topic: indices}``: messages left out (a recorder that lost them).
         vary_frames: see :func:`messages`.
     """
@@ -314,6 +316,8 @@ def write_bag(
             continue
         if duplicate == topic:
             items = (items[0], *items)
+        if run_twice == topic:
+            items = (*items, *items)
         if drop and topic in drop:
             lost = set(drop[topic])
             items = tuple(item for i, item in enumerate(items) if i not in lost)

@@ -194,9 +194,15 @@ def test_optional_topics_may_be_missing(tmp_path) -> None:
     assert loaded.temperature is None
 
 
-def test_duplicate_stamps_are_refused(tmp_path) -> None:
-    with pytest.raises(BagReadError, match="two messages stamped 0 ns"):
-        load_run(sb.write_bag(tmp_path / "run", duplicate=runs.TRUE_TIP))
+def test_a_repeated_lockstep_message_is_read_once(tmp_path) -> None:
+    once = load_run(sb.write_bag(tmp_path / "once"))
+    repeated = load_run(sb.write_bag(tmp_path / "repeated", duplicate=runs.TRUE_TIP))
+    np.testing.assert_array_equal(repeated.penetration_m, once.penetration_m)
+
+
+def test_two_runs_in_one_bag_are_refused(tmp_path) -> None:
+    with pytest.raises(BagReadError, match=r"1001 repeated stamps of 2002, .*\(two runs in one bag\?\)"):
+        load_run(sb.write_bag(tmp_path / "run", run_twice=runs.TRUE_TIP))
 
 
 def test_paths_that_are_not_bags_are_refused(tmp_path) -> None:
