@@ -201,7 +201,8 @@ def test_a_repeated_lockstep_message_is_read_once(tmp_path) -> None:
 
 
 def test_two_runs_in_one_bag_are_refused(tmp_path) -> None:
-    with pytest.raises(BagReadError, match=r"1001 repeated stamps of 2002, .*\(two runs in one bag\?\)"):
+    refused = r"1001 repeated stamps of 2002, .*\(two runs in one bag\?\)"
+    with pytest.raises(BagReadError, match=refused):
         load_run(sb.write_bag(tmp_path / "run", run_twice=runs.TRUE_TIP))
 
 
