@@ -43,6 +43,24 @@ from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.typesys import Stores, get_typestore
 
+from surface_following.topic_names import (
+    BETA_HAT,
+    CLOCK,
+    DESIRED_TIP,
+    FT_RAW,
+    FT_TEMPERATURE,
+    FT_WRENCH,
+    JOINT_COMMANDS,
+    JOINT_STATES,
+    NORMAL,
+    PHASE,
+    SUPERVISOR_STATUS,
+    TRACKING_ERROR,
+    TRUE_CONTACT,
+    TRUE_TIP,
+    WALL_ESTIMATE,
+)
+
 NS_PER_S = 1_000_000_000
 PARAMS_KEY = "surface_following/params"
 SIDECAR = "params.yaml"
@@ -51,21 +69,6 @@ CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"
 JOINT_NAMES = ("joint1", "joint2")
 JOINT_FIELDS = ("position", "velocity", "effort")
 
-CLOCK = "/clock"
-JOINT_STATES = "/joint_states"
-FT_RAW = "/ft_sensor/raw"
-FT_TEMPERATURE = "/ft_sensor/temperature"
-FT_WRENCH = "/ft_sensor/wrench"
-PHASE = "/phase_supervisor/phase"
-SUPERVISOR_STATUS = "/phase_supervisor/status"
-WALL_ESTIMATE = "/phase_supervisor/wall_estimate"
-JOINT_COMMANDS = "/surface_controller/joint_commands"
-DESIRED_TIP = "/surface_controller/desired_tip"
-TRACKING_ERROR = "/surface_controller/tracking_error"
-BETA_HAT = "/surface_controller/beta_hat"
-NORMAL = "/surface_controller/normal"
-TRUE_CONTACT = "/arm_sim/contact_wrench"
-TRUE_TIP = "/arm_sim/tip"
 
 # Every topic of the graph and its ROS 2 type (the same table as surface_following.topics,
 # written out here so that this module needs no rclpy; a unit test keeps them equal).

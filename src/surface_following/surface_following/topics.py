@@ -10,23 +10,47 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import String
 
 from surface_following.qos import LATCHED, LOCKSTEP
+from surface_following.topic_names import (
+    BETA_HAT,
+    CLOCK,
+    DESIRED_TIP,
+    FT_RAW,
+    FT_TEMPERATURE,
+    FT_WRENCH,
+    JOINT_COMMANDS,
+    JOINT_STATES,
+    NORMAL,
+    PHASE,
+    START_SERVICE,
+    SUPERVISOR_STATUS,
+    TRACKING_ERROR,
+    TRUE_CONTACT,
+    TRUE_TIP,
+    WALL_ESTIMATE,
+)
 
-CLOCK = "/clock"
-JOINT_STATES = "/joint_states"
-FT_RAW = "/ft_sensor/raw"
-FT_TEMPERATURE = "/ft_sensor/temperature"
-FT_WRENCH = "/ft_sensor/wrench"
-PHASE = "/phase_supervisor/phase"
-SUPERVISOR_STATUS = "/phase_supervisor/status"
-WALL_ESTIMATE = "/phase_supervisor/wall_estimate"
-JOINT_COMMANDS = "/surface_controller/joint_commands"
-DESIRED_TIP = "/surface_controller/desired_tip"
-TRACKING_ERROR = "/surface_controller/tracking_error"
-BETA_HAT = "/surface_controller/beta_hat"
-NORMAL = "/surface_controller/normal"
-TRUE_CONTACT = "/arm_sim/contact_wrench"
-TRUE_TIP = "/arm_sim/tip"
-START_SERVICE = "/arm_sim/start"
+__all__ = [
+    "BETA_HAT",
+    "CLOCK",
+    "DESIRED_TIP",
+    "FT_RAW",
+    "FT_TEMPERATURE",
+    "FT_WRENCH",
+    "GRAPH",
+    "JOINT_COMMANDS",
+    "JOINT_STATES",
+    "LOCKSTEP_MATCHES",
+    "NORMAL",
+    "PHASE",
+    "START_SERVICE",
+    "SUPERVISOR_STATUS",
+    "TRACKING_ERROR",
+    "TRUE_CONTACT",
+    "TRUE_TIP",
+    "WALL_ESTIMATE",
+    "missing_matches",
+]
+
 
 # Every topic the graph publishes: (message type, QoS it is published with).
 GRAPH: dict[str, tuple[type, QoSProfile]] = {
