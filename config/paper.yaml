@@ -55,6 +55,7 @@ arm_sim:
     velocity_filter_cutoff_hz: 50.0
     seed: 0
     tail_s: 0.5
+    clock_rate_hz: 100.0        # sim time for logs and tools; the lockstep goes by stamps
 
 phase_supervisor:
   ros__parameters:

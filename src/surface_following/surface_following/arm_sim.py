@@ -1,6 +1,6 @@
 """arm_sim: the pybullet plant — owns time, advances one servo step per torque command.
 
-Publishes ``/clock``, ``/joint_states`` (measured: encoder-quantised position, velocity,
+Publishes ``/clock`` (at ``clock_rate_hz``), ``/joint_states`` (measured: encoder-quantised position, velocity,
 effort = applied torque), ``/ft_sensor/raw`` (sensor frame, 3 per step at 3 kHz),
 ``/ft_sensor/temperature`` and the ground truth ``/arm_sim/contact_wrench`` and
 ``/arm_sim/tip``. Step ``k+1`` happens when ``/surface_controller/joint_commands``
@@ -55,6 +55,7 @@ class ArmSimNode(Node):
         self._last_step = round((trajectory.duration_s + values["tail_s"]) * 1e9) // (
             self._timing.servo_period_ns
         )
+        self._clock_every_steps = settings.clock_every_steps(name, values)
         self._start_when_matched = values["start_when_matched"]
         self._step = -1  # not started
         self._matched_polls = 0
@@ -136,8 +137,13 @@ class ArmSimNode(Node):
         self._advance(self._plant.step(command.effort))
 
     def _publish(self, result: StepResult) -> None:
+        """The joint state first: it is all the controller waits for (critical path)."""
         stamp = result.time_ns
-        self._clock_publisher.publish(conversions.clock(stamp))
+        self._joints.publish(
+            conversions.joint_state(
+                stamp, result.q_measured_rad, result.qd_measured_radps, result.tau_applied_nm
+            )
+        )
         if self._timing.temperature_due(stamp):
             celsius = result.ft_temperature_c[-1] if len(result.ft_temperature_c) else 25.0
             self._temperature.publish(conversions.temperature(stamp, celsius))
@@ -148,11 +154,9 @@ class ArmSimNode(Node):
             conversions.wrench(stamp, np.array([*contact, 0.0, 0.0, 0.0, 0.0]), "base_link")
         )
         self._tip.publish(conversions.point(stamp, result.tip_position_m))
-        self._joints.publish(
-            conversions.joint_state(
-                stamp, result.q_measured_rad, result.qd_measured_radps, result.tau_applied_nm
-            )
-        )
+        step = stamp // self._timing.servo_period_ns
+        if step % self._clock_every_steps == 0 or step == self._last_step:
+            self._clock_publisher.publish(conversions.clock(stamp))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -2,7 +2,10 @@
 
 Subscribes ``/ft_sensor/raw`` (sensor frame), ``/ft_sensor/temperature`` and
 ``/joint_states`` (for the sensor's orientation); publishes ``/ft_sensor/wrench`` in
-``base_link`` at the F/T rate, one output per raw sample with the same stamp.
+``base_link`` at the F/T rate, one output per raw sample with the same stamp, and the
+samples stamped at servo steps once more on ``/ft_sensor/wrench_servo`` for the supervisor
+and the controller (which use only those: a servo-rate topic spares them two deliveries of
+three).
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ class FtSensorNode(Node):
         self._answers: RecentAnswers[WrenchStamped] = RecentAnswers(size=256)
         self._last_queued_ns = -1
         self._publisher = self.create_publisher(WrenchStamped, topics.FT_WRENCH, LOCKSTEP)
+        self._servo_publisher = self.create_publisher(
+            WrenchStamped, topics.FT_WRENCH_SERVO, LOCKSTEP
+        )
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
         self.create_subscription(WrenchStamped, topics.FT_RAW, self._on_raw, LOCKSTEP)
         self.create_subscription(
@@ -64,7 +70,7 @@ class FtSensorNode(Node):
         stamp_ns, raw = conversions.wrench_values(message)
         if stamp_ns <= self._last_queued_ns:  # a repeat: answer it again, never re-filter
             if (answer := self._answers.get(stamp_ns)) is not None:
-                self._publisher.publish(answer)
+                self._publish(stamp_ns, answer)
             return
         self._last_queued_ns = stamp_ns
         self._pending.append((stamp_ns, raw))
@@ -73,7 +79,12 @@ class FtSensorNode(Node):
     def _answer(self, stamp_ns: int, wrench_in_base: np.ndarray) -> None:
         message = conversions.wrench(stamp_ns, wrench_in_base, conversions.BASE_FRAME)
         self._answers.put(stamp_ns, message)
+        self._publish(stamp_ns, message)
+
+    def _publish(self, stamp_ns: int, message: WrenchStamped) -> None:
         self._publisher.publish(message)
+        if stamp_ns % self._timing.servo_period_ns == 0:
+            self._servo_publisher.publish(message)
 
     def _drain(self) -> None:
         """Process pending samples in order while their orientation and temperature are known."""

@@ -2,17 +2,55 @@
 
 from __future__ import annotations
 
+import os
 import sys
+import time
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.duration import Duration
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from surface_following.parameters import ParameterError
 from surface_following_core.errors import SurfaceFollowingError
 
 EXIT_CONFIG_ERROR = 2
+EXECUTOR_VARIABLE = "SURFACE_FOLLOWING_EXECUTOR"
+EXECUTORS: dict[str, Callable[[], Executor]] = {
+    "events": EventsExecutor,
+    "single": SingleThreadedExecutor,
+}
+ACK_DEADLINE_S = 2.0
+
+
+def make_executor() -> Executor:
+    """The executor named by ``$SURFACE_FOLLOWING_EXECUTOR`` (default ``events``).
+
+    rclpy's C++ ``EventsExecutor`` spends far less CPU per message than the
+    single-threaded executor, which rebuilds its wait set on every spin; the variable
+    exists so that ``./sf bench`` can measure both.
+    """
+    name = os.environ.get(EXECUTOR_VARIABLE, "events")
+    if name not in EXECUTORS:
+        raise ParameterError(f"{EXECUTOR_VARIABLE}={name!r} is not one of {sorted(EXECUTORS)}")
+    return EXECUTORS[name]()
+
+
+def wait_for_acks(node: Node, deadline_s: float = ACK_DEADLINE_S) -> list[str]:
+    """Wait until every reliable subscriber has acknowledged what ``node`` published.
+
+    Returns the topics still unacknowledged when the total deadline ran out, so that a
+    node that finishes (``done``) does not exit with its last messages in flight.
+    """
+    end = time.monotonic() + deadline_s
+    late = []
+    for publisher in node.publishers:
+        left = max(0.0, end - time.monotonic())
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            late.append(publisher.topic_name)
+    return late
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -24,10 +62,14 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     rclpy.init(args=args)
     node: Node | None = None
     try:
+        executor = make_executor()
         node = make_node()
+        executor.add_node(node)
         # A node that finishes its job (arm_sim at the end of the scenario) sets `done`.
         while rclpy.ok() and not getattr(node, "done", False):
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
+        if getattr(node, "done", False) and (late := wait_for_acks(node)):
+            node.get_logger().warn(f"exiting with unacknowledged messages on {late}")
     except (ParameterError, SurfaceFollowingError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_CONFIG_ERROR

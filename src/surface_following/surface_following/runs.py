@@ -50,6 +50,7 @@ from surface_following.topic_names import (
     FT_RAW,
     FT_TEMPERATURE,
     FT_WRENCH,
+    FT_WRENCH_SERVO,
     JOINT_COMMANDS,
     JOINT_STATES,
     NORMAL,
@@ -78,6 +79,7 @@ TOPIC_TYPES: dict[str, str] = {
     FT_RAW: "geometry_msgs/msg/WrenchStamped",
     FT_TEMPERATURE: "sensor_msgs/msg/Temperature",
     FT_WRENCH: "geometry_msgs/msg/WrenchStamped",
+    FT_WRENCH_SERVO: "geometry_msgs/msg/WrenchStamped",
     SUPERVISOR_STATUS: "diagnostic_msgs/msg/DiagnosticArray",
     PHASE: "std_msgs/msg/String",
     WALL_ESTIMATE: "geometry_msgs/msg/PoseStamped",
@@ -90,7 +92,7 @@ TOPIC_TYPES: dict[str, str] = {
     TRUE_TIP: "geometry_msgs/msg/PointStamped",
 }
 # Topics a run must have; the others are loaded when present.
-OPTIONAL_TOPICS = frozenset({CLOCK, PHASE, FT_TEMPERATURE})
+OPTIONAL_TOPICS = frozenset({CLOCK, PHASE, FT_TEMPERATURE, FT_WRENCH_SERVO})
 REQUIRED_TOPICS = tuple(topic for topic in TOPIC_TYPES if topic not in OPTIONAL_TOPICS)
 REQUIRED_PARAMS = ("zeta_mm", "mode", "wall_d_m", "wall_alpha_deg", "desired_force_n")
 _CYCLE_KEYS = (

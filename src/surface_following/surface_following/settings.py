@@ -93,6 +93,17 @@ def nominal_wall(values: dict[str, Any]) -> Wall:
     return Wall(d_m=values["wall_d_m"], alpha_rad=math.radians(values["wall_alpha_deg"]))
 
 
+def clock_every_steps(node_name: str, values: dict[str, Any]) -> int:
+    """Servo steps per ``/clock`` message (``servo_rate_hz / clock_rate_hz``, an integer)."""
+    steps = values["servo_rate_hz"] / values["clock_rate_hz"]
+    if steps < 1.0 or abs(steps - round(steps)) > 1e-9:
+        raise ParameterError(
+            f"{node_name}: clock_rate_hz={values['clock_rate_hz']} must divide "
+            f"servo_rate_hz={values['servo_rate_hz']} into an integer number of steps"
+        )
+    return round(steps)
+
+
 def plant_config(node_name: str, values: dict[str, Any], q0_rad: tuple[float, float]):
     """The simulator's PlantConfig (imported lazily: it pulls in pybullet)."""
     from surface_following.plant import PlantConfig
@@ -365,6 +376,14 @@ ARM_SIM = (
         "Republish the last two steps when their command is this late (wall time) [s].",
         0.01,
         60.0,
+    ),
+    S(
+        "clock_rate_hz",
+        100.0,
+        "Rate of /clock [Hz], dividing the servo rate (sim time for logs and tools; the "
+        "lockstep goes by message stamps, so /clock needs no servo rate).",
+        1.0,
+        10000.0,
     ),
     S(
         "start_when_matched",

@@ -57,7 +57,9 @@ class SurfaceControllerNode(Node):
         self.create_subscription(
             DiagnosticArray, topics.SUPERVISOR_STATUS, self._on_status, LOCKSTEP
         )
-        self.create_subscription(WrenchStamped, topics.FT_WRENCH, self._on_wrench, LOCKSTEP)
+        self.create_subscription(
+            WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP
+        )
 
     def _on_joints(self, message: JointState) -> None:
         sample = conversions.joint_sample(message)
@@ -75,9 +77,8 @@ class SurfaceControllerNode(Node):
 
     def _on_wrench(self, message: WrenchStamped) -> None:
         stamp_ns, values = conversions.wrench_values(message)
-        if stamp_ns % self._timing.servo_period_ns == 0:  # only the step's last sample is used
-            self._wrenches.put(stamp_ns, values)
-            self._try_step()
+        self._wrenches.put(stamp_ns, values)
+        self._try_step()
 
     def _try_step(self) -> None:
         """Run every step whose inputs (by the stamp contract) have all arrived."""
