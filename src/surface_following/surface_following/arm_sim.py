@@ -1,7 +1,8 @@
 """arm_sim: the pybullet plant — owns time, advances one servo step per torque command.
 
-Publishes ``/clock`` (at ``clock_rate_hz``), ``/joint_states`` (measured: encoder-quantised position, velocity,
-effort = applied torque), ``/ft_sensor/raw`` (sensor frame, 3 per step at 3 kHz),
+Publishes ``/clock`` (at ``clock_rate_hz``), ``/joint_states`` (measured:
+encoder-quantised position, velocity, effort = applied torque), ``/ft_sensor/raw``
+(sensor frame, 3 per step at 3 kHz),
 ``/ft_sensor/temperature`` and the ground truth ``/arm_sim/contact_wrench`` and
 ``/arm_sim/tip``. Step ``k+1`` happens when ``/surface_controller/joint_commands``
 stamped ``t_k`` arrives. The run starts on ``/arm_sim/start`` (or once the graph matched,

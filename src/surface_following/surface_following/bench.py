@@ -1,7 +1,13 @@
-"""bench: measure the core's per-sample and per-step rates against their targets.
+"""bench: measure the core, the transport ceiling and the real graph against their targets.
 
-Prints a table and writes a JSON file. It is a benchmark, not a test: numbers depend on
-the machine, and the ratios to the targets are what to compare between runs.
+In one run on one machine: the core's per-sample and per-step rates; the transport
+ceiling (the graph's processes, topics, QoS and per-step messages with no work, with the
+events and the single-threaded executor, and with the recorder); the in-process ceiling
+(same core and pybullet, one process, no ROS); the real graph in lockstep at the
+configured rates with and without the recorder (cycles/s, real-time factor, CPU and peak
+RSS per process, per-hop latency from the recorded bag) for several cycle counts; and the
+ratios. Prints tables and writes a JSON file; exits 1 when a target is missed. It is a
+benchmark, not a test: numbers depend on the machine and its load.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ import json
 import os
 import platform
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -18,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from surface_following import description
+from surface_following.node_main import EXECUTOR_VARIABLE
 from surface_following_core.constraint import Wall
 from surface_following_core.control import ControlGains
 from surface_following_core.ft_pipeline import FtPipeline, FtPipelineConfig
@@ -93,15 +101,10 @@ def bench_supervisor(count: int) -> float:
     )
 
 
-def main(args: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=20_000, help="calls per measurement")
-    parser.add_argument("--json", type=Path, default=Path("bench.json"), help="output file")
-    options = parser.parse_args(args)
-    if options.samples < 100:
-        parser.error(f"--samples must be >= 100, got {options.samples}")
-    n = options.samples
-    rows = [
+def core_rows(samples: int) -> list[tuple[str, float, float]]:
+    """(name, measured per s, target per s) of the core's hot paths."""
+    n = samples
+    return [
         ("core: F/T pipeline step", bench_ft_pipeline(n), FT_TARGET_PER_S),
         ("core: servo step FREE", bench_servo(Phase.FREE, n // 2), STEP_TARGET_PER_S),
         ("core: servo step TRANSITION", bench_servo(Phase.TRANSITION, n // 2), STEP_TARGET_PER_S),
@@ -112,6 +115,9 @@ def main(args: list[str] | None = None) -> int:
         ),
         ("core: supervisor step", bench_supervisor(n // 2), STEP_TARGET_PER_S),
     ]
+
+
+def print_core(rows: list[tuple[str, float, float]]) -> list[dict]:
     print(f"{'measurement':<32} {'per second':>12} {'target':>10} {'ratio':>7}")
     results = []
     for name, measured, target in rows:
@@ -119,14 +125,148 @@ def main(args: list[str] | None = None) -> int:
         results.append(
             {"name": name, "per_s": measured, "target_per_s": target, "ratio": measured / target}
         )
+    return results
+
+
+def graph_section(cycles_list: list[int], ceiling_steps: int, work_dir: Path) -> dict:
+    """Transport ceiling, in-process ceiling and the real graph, measured in one run."""
+    from surface_following import bench_graph, transport_bench
+    from surface_following.isolation import claim_domain_id
+
+    domain = claim_domain_id()
+    print(f"\ngraph measurements in ROS_DOMAIN_ID={domain}, work files in {work_dir}")
+    section: dict = {"ceilings": {}, "graph": [], "executors": {}}
+    for executor in ("events", "single"):
+        ceiling = transport_bench.run_ceiling(ceiling_steps, executor=executor, domain_id=domain)
+        section["ceilings"][f"transport_{executor}"] = ceiling
+        print(f"transport ceiling ({executor} executor): {ceiling['cycles_per_s']:,.0f} cycles/s")
+    ceiling = transport_bench.run_ceiling(
+        ceiling_steps, executor="events", recorder=True, domain_id=domain
+    )
+    section["ceilings"]["transport_events_recorder"] = ceiling
+    print(f"transport ceiling (events, recorder): {ceiling['cycles_per_s']:,.0f} cycles/s")
+    inproc = bench_graph.inprocess_rate(cycles=1)
+    section["ceilings"]["inprocess"] = inproc
+    print(f"in-process ceiling: {inproc['steps_per_s']:,.0f} steps/s")
+    recorded = bench_graph.graph_run(1, recorder=True, work_dir=work_dir)
+    recorded["hops"] = bench_graph.hop_latencies(Path(recorded["bag"]), servo_period_ns=1_000_000)
+    section["graph"].append(recorded)
+    print_graph_row(recorded)
+    for cycles in cycles_list:
+        row = bench_graph.graph_run(cycles, recorder=False, work_dir=work_dir)
+        section["graph"].append(row)
+        print_graph_row(row)
+    os.environ[EXECUTOR_VARIABLE] = "single"
+    try:
+        single = bench_graph.graph_run(1, recorder=False, work_dir=work_dir)
+    finally:
+        os.environ.pop(EXECUTOR_VARIABLE)
+    section["executors"]["single_1_cycle"] = single
+    print("single-threaded executor:", end=" ")
+    print_graph_row(single)
+    return section
+
+
+def print_graph_row(row: dict) -> None:
+    recorder = "with recorder" if row["recorder"] else "no recorder"
+    print(
+        f"graph {row['cycles']:>2} cycle(s), {recorder}: {row['steps']} steps in "
+        f"{row['wall_s']:.1f} s = {row['cycles_per_s']:,.0f} cycles/s, "
+        f"RTF {row['real_time_factor']:.2f}"
+    )
+    for process in row["processes"]:
+        if process["cpu_s"] is None:
+            continue
+        print(
+            f"    {process['node']:<20} CPU {process['cpu_percent']:5.1f} %  "
+            f"peak RSS {process['peak_rss_mb']:6.1f} MB"
+        )
+    for hop in row.get("hops", []):
+        print(f"    hop {hop['hop']:<32} p50 {hop['p50_us']:7.0f} µs  p99 {hop['p99_us']:7.0f} µs")
+
+
+def targets(section: dict) -> list[dict]:
+    """The performance issue's targets, each with the measured value and whether it holds."""
+    ceilings, rows = section["ceilings"], section["graph"]
+    recorded = rows[0]
+    unrecorded = [r for r in rows if not r["recorder"]]
+    first = unrecorded[0]
+    peak = max(p["peak_rss_mb"] or 0.0 for r in rows for p in r["processes"])
+    per_cycle = [r["wall_s"] / r["cycles"] for r in unrecorded]
+    checks = [
+        ("real-time factor with recorder", recorded["real_time_factor"], 1.0, ">="),
+        (
+            "graph / transport ceiling",
+            first["cycles_per_s"] / ceilings["transport_events"]["cycles_per_s"],
+            0.8,
+            ">=",
+        ),
+        ("peak RSS of any node [MB]", peak, 150.0, "<="),
+        ("wall per cycle, longest / shortest run", max(per_cycle) / min(per_cycle), 1.2, "<="),
+    ]
+    result = []
+    for name, value, bound, sense in checks:
+        held = value >= bound if sense == ">=" else value <= bound
+        result.append({"target": name, "value": value, "bound": f"{sense} {bound}", "met": held})
+    result.append(
+        {
+            "target": "graph / in-process ceiling",
+            "value": first["cycles_per_s"] / ceilings["inprocess"]["steps_per_s"],
+            "bound": "(reported)",
+            "met": True,
+        }
+    )
+    return result
+
+
+def main(args: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=20_000, help="calls per measurement")
+    parser.add_argument("--json", type=Path, default=Path("bench.json"), help="output file")
+    parser.add_argument(
+        "--core-only", action="store_true", help="only the core's rates (seconds, not minutes)"
+    )
+    parser.add_argument(
+        "--cycles",
+        type=int,
+        nargs="+",
+        default=[1, 3, 10],
+        help="CDABC cycles of the unrecorded graph runs (cost must be linear in them)",
+    )
+    parser.add_argument(
+        "--ceiling-steps", type=int, default=3000, help="steps of each transport-ceiling run"
+    )
+    parser.add_argument("--work-dir", type=Path, default=None, help="logs and the bag go here")
+    options = parser.parse_args(args)
+    if options.samples < 100:
+        parser.error(f"--samples must be >= 100, got {options.samples}")
+    if any(c < 1 for c in options.cycles):
+        parser.error(f"--cycles must be >= 1, got {options.cycles}")
+    if options.ceiling_steps < 300:
+        parser.error(f"--ceiling-steps must be >= 300, got {options.ceiling_steps}")
+    rows = core_rows(options.samples)
+    results = print_core(rows)
+    met = all(m >= t for _, m, t in rows)
     machine = {
         "python": sys.version.split()[0],
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
+        "load_average_at_start": os.getloadavg(),
     }
-    options.json.write_text(json.dumps({"machine": machine, "results": results}, indent=2))
+    document: dict = {"machine": machine, "results": results}
+    if not options.core_only:
+        work_dir = options.work_dir or Path(tempfile.mkdtemp(prefix="surface_following-bench-"))
+        work_dir.mkdir(parents=True, exist_ok=True)
+        section = graph_section(sorted(set(options.cycles)), options.ceiling_steps, work_dir)
+        section["targets"] = targets(section)
+        print(f"\n{'target':<42} {'measured':>10} {'bound':>10}  met")
+        for row in section["targets"]:
+            print(f"{row['target']:<42} {row['value']:>10.2f} {row['bound']:>10}  {row['met']}")
+        met = met and all(row["met"] for row in section["targets"])
+        document["graph"] = section
+    options.json.write_text(json.dumps(document, indent=2))
     print(f"written {options.json}")
-    return 0 if all(m >= t for _, m, t in rows) else 1
+    return 0 if met else 1
 
 
 if __name__ == "__main__":

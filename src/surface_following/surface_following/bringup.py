@@ -31,6 +31,7 @@ from std_srvs.srv import Trigger
 from surface_following import conversions, settings, topics
 from surface_following.isolation import claim_domain_id
 from surface_following.parameters import ParameterError, ParameterSpec
+from surface_following.procstats import ProcHistory
 
 PACKAGE = "surface_following"
 NODES = settings.NODE_NAMES
@@ -142,11 +143,35 @@ def stop(children: Sequence[Child], timeout_s: float = 5.0) -> None:
         child.log_file.close()
 
 
+def exit_description(returncode: int) -> str:
+    """``code 3`` or ``signal SIGKILL`` (Popen reports a signal as a negative code)."""
+    if returncode < 0:
+        try:
+            return f"signal {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"signal {-returncode}"
+    return f"code {returncode}"
+
+
 def failure(child: Child) -> BringupError:
     return BringupError(
-        f"node '{child.name}' exited early with code {child.process.returncode}; "
+        f"node '{child.name}' exited early ({exit_description(child.process.returncode)}); "
         f"its last log lines:\n{child.tail()}"
     )
+
+
+@dataclass(frozen=True)
+class GraphRun:
+    """What one run cost: wall time from start to arm_sim's exit, sim time reached, and
+    each process's CPU and memory (``procstats.ProcHistory.summary``)."""
+
+    wall_s: float
+    sim_s: float
+    processes: tuple[dict, ...]
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
 
 
 def run_graph(
@@ -158,15 +183,20 @@ def run_graph(
     extra_args: dict[str, list[str]] | None = None,
     progress: Callable[[int], None] | None = None,
     settle_s: float = 0.5,
-) -> None:
+    watched: Sequence[Child] = (),
+) -> GraphRun:
     """Form the graph, start the scenario, wait until arm_sim finishes; stop everything.
 
     ``progress(sim_time_ns)`` is called about every 50 ms while the run goes on. After the
     discovery counts are complete the graph gets ``settle_s`` for every pair to match.
+    ``watched`` processes (a recorder) are not stopped here, but their death fails the run
+    like a node's. Any death is noticed within about 50 ms.
     """
     expected = {**EXPECTED_MATCHES, **(expected or {})}
     extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
     children = start_nodes(param_files, log_dir, extra)
+    everyone = [*children, *watched]
+    histories = [ProcHistory(c.name, c.process.pid) for c in everyone]
     rclpy.init(args=[])
     node = rclpy.create_node("bringup", start_parameter_services=False)
     sim_time_ns = [0]
@@ -178,7 +208,7 @@ def run_graph(
     try:
         deadline = time.monotonic() + match_timeout_s
         while missing := topics.missing_matches(node, expected):
-            if (dead := first_dead(children)) is not None:
+            if (dead := first_dead(everyone)) is not None:
                 raise failure(dead)
             if time.monotonic() > deadline:
                 raise BringupError(f"graph did not match in {match_timeout_s} s: {missing}")
@@ -192,18 +222,28 @@ def run_graph(
         if future.result() is None or not future.result().success:
             raise BringupError(f"{topics.START_SERVICE} refused: {future.result()}")
         arm_sim = children[0]
-        deadline = time.monotonic() + run_timeout_s
+        started = time.monotonic()
+        deadline = started + run_timeout_s
         while arm_sim.process.poll() is None:
-            dead = first_dead(children[1:])
+            now = time.monotonic()
+            for history in histories:
+                history.sample(now - started)
+            dead = first_dead(everyone[1:])
             if dead is not None:
                 raise failure(dead)
-            if time.monotonic() > deadline:
+            if now > deadline:
                 raise BringupError(f"the run did not finish in {run_timeout_s} s")
             rclpy.spin_once(node, timeout_sec=0.05)
             if progress is not None:
                 progress(sim_time_ns[0])
+        wall_s = time.monotonic() - started
         if arm_sim.process.returncode != 0:
             raise failure(arm_sim)
+        return GraphRun(
+            wall_s=wall_s,
+            sim_s=sim_time_ns[0] / 1e9,
+            processes=tuple(h.summary(wall_s) for h in histories),
+        )
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

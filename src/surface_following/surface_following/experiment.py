@@ -22,6 +22,7 @@ import yaml
 from surface_following import __version__, topics
 from surface_following.bringup import (
     BringupError,
+    Child,
     default_params_file,
     executable,
     extra_subscribers,
@@ -120,11 +121,12 @@ def run_one(
         print(f"\r{line}" if interactive else line, end="" if interactive else "\n", flush=True)
 
     try:
-        run_graph(
+        graph = run_graph(
             [params_file, override_file],
             log_dir,
             expected=extra_subscribers(RECORDED),
             progress=progress,
+            watched=[Child("record", recorder, log_dir / "record.log", recorder_log)],
         )
     except BringupError as error:
         raise ExperimentError(f"run {run.name}: {error}") from error
@@ -136,7 +138,14 @@ def run_one(
         raise ExperimentError(f"run {run.name}: the recorder exited with code {code}")
     (run_dir / SIDECAR).write_text(run_params.read_text())
     wall = time.monotonic() - started
-    return {"run": run.name, "wall_s": wall, "sim_s": end_s[0], "bag": str(run_dir)}
+    return {
+        "run": run.name,
+        "wall_s": wall,
+        "sim_s": end_s[0],
+        "bag": str(run_dir),
+        "graph_wall_s": graph.wall_s,
+        "processes": graph.processes,
+    }
 
 
 def main(args: list[str] | None = None) -> int:
@@ -166,7 +175,6 @@ def main(args: list[str] | None = None) -> int:
         if not params_file.is_file():
             raise ParameterError(f"parameter file {params_file} does not exist")
         overrides = [*options.param, f"cycles:={options.cycles}"]
-        overrides_yaml(overrides)  # unknown keys fail before anything starts
         runs = plan(options.zeta_mm, options.modes)
         domain = claim_domain_id()
         sweep_dir.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,101 @@
+"""CPU time and memory of a running process, read from ``/proc`` (Linux, ROS-free).
+
+``bringup`` samples every child while the graph runs, so that the numbers survive the
+child's exit (``Popen.poll`` reaps it, and with it the kernel's rusage).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+PAGE_BYTES = os.sysconf("SC_PAGE_SIZE")
+
+
+@dataclass(frozen=True)
+class ProcSample:
+    """One reading of a process: CPU seconds (user + system), RSS and peak RSS [bytes]."""
+
+    cpu_s: float
+    rss_bytes: int
+    peak_rss_bytes: int
+
+
+def read(pid: int) -> ProcSample | None:
+    """The process's current sample, or None if it has gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        status = Path(f"/proc/{pid}/status").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    # Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    fields = stat.rsplit(")", 1)[1].split()
+    cpu_s = (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_PER_S
+    kib = {}
+    for line in status.splitlines():
+        key, _, value = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            kib[key] = int(value.split()[0])
+    return ProcSample(cpu_s, kib.get("VmRSS", 0) * 1024, kib.get("VmHWM", 0) * 1024)
+
+
+@dataclass
+class ProcHistory:
+    """Samples of one process over a run (the first and the latest are kept, plus RSS
+    readings at most every ``rss_every_s`` for a memory-growth check)."""
+
+    name: str
+    pid: int
+    first: ProcSample | None = None
+    last: ProcSample | None = None
+    rss_series: list[tuple[float, int]] = field(default_factory=list)
+    rss_every_s: float = 1.0
+
+    def sample(self, now_s: float) -> None:
+        reading = read(self.pid)
+        if reading is None:
+            return
+        if self.first is None:
+            self.first = reading
+        self.last = reading
+        if not self.rss_series or now_s - self.rss_series[-1][0] >= self.rss_every_s:
+            self.rss_series.append((now_s, reading.rss_bytes))
+
+    def summary(self, wall_s: float) -> dict:
+        """CPU seconds between the first and the latest sample and their share of one core
+        over ``wall_s``, CPU spent before the first sample (start-up), peak RSS [MB], and
+        the RSS growth [MB/min]."""
+        if self.first is None or self.last is None:
+            return {"node": self.name, "cpu_s": None, "cpu_percent": None, "peak_rss_mb": None}
+        growth = rss_growth_mb_per_min(self.rss_series)
+        cpu_s = self.last.cpu_s - self.first.cpu_s
+        return {
+            "node": self.name,
+            "cpu_s": cpu_s,
+            "cpu_percent": 100.0 * cpu_s / wall_s if wall_s > 0 else None,
+            "startup_cpu_s": self.first.cpu_s,
+            "peak_rss_mb": self.last.peak_rss_bytes / 1e6,
+            "rss_growth_mb_per_min": growth,
+        }
+
+
+def rss_growth_mb_per_min(series: list[tuple[float, int]]) -> float | None:
+    """Least-squares slope of RSS over the second half of the series [MB/min].
+
+    The first half is start-up (imports, pybullet, history allocation); a leak shows as a
+    steady slope afterwards.
+    """
+    tail = series[len(series) // 2 :]
+    if len(tail) < 3:
+        return None
+    times = [t for t, _ in tail]
+    values = [v / 1e6 for _, v in tail]
+    mean_t = sum(times) / len(times)
+    mean_v = sum(values) / len(values)
+    spread = sum((t - mean_t) ** 2 for t in times)
+    if spread == 0.0:
+        return None
+    slope = sum((t - mean_t) * (v - mean_v) for t, v in zip(times, values, strict=True)) / spread
+    return slope * 60.0
