@@ -70,7 +70,8 @@ def joint_state(
     return message
 
 
-def _field(message: JointState, name: str, order: list[int]) -> np.ndarray:
+def _field(message: JointState, name: str, order: tuple[int, int]) -> np.ndarray:
+    # Plain floats and math.isfinite: numpy's per-call overhead dominates for two values.
     values = getattr(message, name)
     if len(values) == 0:
         return np.zeros(2)
@@ -78,18 +79,24 @@ def _field(message: JointState, name: str, order: list[int]) -> np.ndarray:
         raise MessageError(
             f"JointState.{name} has {len(values)} values for {len(message.name)} names"
         )
-    array = np.array([values[i] for i in order], dtype=float)
-    if not np.isfinite(array).all():
-        raise MessageError(f"JointState.{name} is not finite: {array.tolist()}")
-    return array
+    first, second = float(values[order[0]]), float(values[order[1]])
+    if not (math.isfinite(first) and math.isfinite(second)):
+        raise MessageError(f"JointState.{name} is not finite: {[first, second]}")
+    return np.array((first, second))
+
+
+IN_ORDER = (0, 1)
 
 
 def joint_sample(message: JointState) -> JointSample:
     """Read a JointState of ``joint1``/``joint2`` (any order) into a JointSample."""
-    names = list(message.name)
-    if sorted(names) != sorted(JOINT_NAMES):
-        raise MessageError(f"JointState names must be {list(JOINT_NAMES)}, got {names}")
-    order = [names.index(name) for name in JOINT_NAMES]
+    names = message.name
+    if len(names) == 2 and names[0] == JOINT_NAMES[0] and names[1] == JOINT_NAMES[1]:
+        order = IN_ORDER
+    elif sorted(names) == sorted(JOINT_NAMES):
+        order = (names.index(JOINT_NAMES[0]), names.index(JOINT_NAMES[1]))
+    else:
+        raise MessageError(f"JointState names must be {list(JOINT_NAMES)}, got {list(names)}")
     return JointSample(
         stamp_ns=from_time(message.header.stamp),
         position=_field(message, "position", order),
@@ -112,10 +119,10 @@ def wrench(stamp_ns: int, values: np.ndarray, frame_id: str) -> WrenchStamped:
 def wrench_values(message: WrenchStamped) -> tuple[int, np.ndarray]:
     """``(stamp_ns, (6,) array)`` of a WrenchStamped."""
     f, m = message.wrench.force, message.wrench.torque
-    values = np.array([f.x, f.y, f.z, m.x, m.y, m.z])
-    if not np.isfinite(values).all():
-        raise MessageError(f"WrenchStamped is not finite: {values.tolist()}")
-    return from_time(message.header.stamp), values
+    components = (f.x, f.y, f.z, m.x, m.y, m.z)
+    if not all(math.isfinite(v) for v in components):
+        raise MessageError(f"WrenchStamped is not finite: {list(components)}")
+    return from_time(message.header.stamp), np.array(components)
 
 
 def temperature(stamp_ns: int, celsius: float) -> Temperature:
