@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import re
 import signal
 import subprocess
 
@@ -100,23 +102,22 @@ def test_bringup_refuses_an_unknown_override_before_starting_anything() -> None:
 
 
 def test_bringup_names_a_node_that_exits_early_and_shows_its_log(tmp_path) -> None:
+    # A bad executor name passes bringup's preflight (it checks parameters) and makes
+    # every node exit with code 2 right after it started.
+    env = {**os.environ, "SURFACE_FOLLOWING_EXECUTOR": "nope"}
     result = subprocess.run(
-        [
-            str(executable("bringup")),
-            "-p",
-            "arm_sim.velocity_filter_cutoff_hz:=900.0",
-            "--log-dir",
-            str(tmp_path),
-        ],
+        [str(executable("bringup")), "--log-dir", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=120,
         check=False,
+        env=env,
     )
     assert result.returncode == 1
-    assert "node 'arm_sim' exited early with code 2" in result.stderr
-    assert "velocity_filter_cutoff_hz must be below" in result.stderr
-    assert (tmp_path / "arm_sim.log").is_file()
+    named = re.search(r"node '(\w+)' exited early \(code 2\)", result.stderr)
+    assert named is not None, result.stderr
+    assert "SURFACE_FOLLOWING_EXECUTOR='nope' is not one of" in result.stderr
+    assert (tmp_path / f"{named.group(1)}.log").is_file()
 
 
 def test_four_nodes_started_by_hand_form_the_graph_and_finish_the_run() -> None:

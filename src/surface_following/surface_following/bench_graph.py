@@ -29,9 +29,7 @@ def _steps(sim_s: float, servo_rate_hz: float) -> int:
 
 def inprocess_rate(cycles: int) -> dict:
     """Steps/s of ``inprocess.run`` (plant + F/T DSP + supervisor + servo, one process)."""
-    values = inprocess.values_from_params_file(
-        inprocess.default_params_file(), {"cycles": cycles}
-    )
+    values = inprocess.values_from_params_file(inprocess.default_params_file(), {"cycles": cycles})
     started = time.perf_counter()
     log = inprocess.run(values)
     wall_s = time.perf_counter() - started

@@ -289,6 +289,9 @@ def main(args: list[str] | None = None) -> int:
         params = options.params_file or default_params_file()
         if not params.is_file():
             raise ParameterError(f"parameter file {params} does not exist")
+        from surface_following import preflight  # here: preflight imports this module
+
+        preflight.check([params], options.param)  # a bad configuration starts no node
         if options.domain_id is None:
             domain = claim_domain_id()
         else:

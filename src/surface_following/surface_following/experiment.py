@@ -19,7 +19,7 @@ from pathlib import Path
 
 import yaml
 
-from surface_following import __version__, topics
+from surface_following import __version__, preflight, topics
 from surface_following.bringup import (
     BringupError,
     Child,
@@ -176,6 +176,8 @@ def main(args: list[str] | None = None) -> int:
             raise ParameterError(f"parameter file {params_file} does not exist")
         overrides = [*options.param, f"cycles:={options.cycles}"]
         runs = plan(options.zeta_mm, options.modes)
+        for run in runs:  # every run's configuration, before anything starts
+            preflight.check([params_file], [*overrides, *run.overrides()])
         domain = claim_domain_id()
         sweep_dir.mkdir(parents=True, exist_ok=True)
         print(f"experiment: {len(runs)} runs into {sweep_dir} (ROS_DOMAIN_ID={domain})")

@@ -1,0 +1,159 @@
+"""Isolation: two graph runs at the same time on one machine give their one-at-a-time results.
+
+Each run gets a ROS domain claimed with `isolation.claim_domain_id` and a probe in that
+domain that captures the controller's torque commands. The runs differ (ζ = 0 vs 5 mm),
+so a message crossing from one graph to the other would change a torque; each run must
+equal, bit for bit, its own in-process reference (which a lone graph run equals, see
+test_graph_lockstep.py).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from bag_fixtures import SHORT_RUN
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+
+from surface_following import conversions, inprocess, topics
+from surface_following.bringup import executable, parse_override
+from surface_following.isolation import claim_domain_id
+from surface_following.qos import LOCKSTEP
+
+ZETAS_MM = (0.0, 5.0)
+RUN_TIMEOUT_S = 300.0
+
+
+class TorqueProbe:
+    """Captures ``/surface_controller/joint_commands`` (serialised) in one ROS domain."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=[], domain_id=domain_id)
+        self.node = rclpy.create_node(
+            "isolation_probe", context=self.context, start_parameter_services=False
+        )
+        self.payloads: list[bytes] = []
+        self.node.create_subscription(
+            JointState, topics.JOINT_COMMANDS, self.payloads.append, LOCKSTEP, raw=True
+        )
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self, drain_s: float = 2.0) -> None:
+        """Let the last reliable messages arrive (until 0.1 s without one), then stop."""
+        deadline = time.monotonic() + drain_s
+        count = -1
+        while count != len(self.payloads) and time.monotonic() < deadline:
+            count = len(self.payloads)
+            self._stop.wait(0.1)
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def torques(self) -> tuple[np.ndarray, np.ndarray]:
+        """First command per stamp (a retransmitted step repeats it): stamps [ns], τ [N·m]."""
+        messages = [deserialize_message(data, JointState) for data in self.payloads]
+        stamps = np.array([conversions.from_time(m.header.stamp) for m in messages])
+        torques = np.array([list(m.effort) for m in messages])
+        unique, first = np.unique(stamps, return_index=True)
+        return unique, torques[first]
+
+
+def overrides(zeta_mm: float) -> list[str]:
+    return [*SHORT_RUN, f"zeta_mm:={zeta_mm!r}"]
+
+
+def bringup_command(domain_id: int, log_dir: Path, zeta_mm: float) -> list[str]:
+    command = [str(executable("bringup")), "--domain-id", str(domain_id)]
+    command += ["--log-dir", str(log_dir), "--wait-subscriber", topics.JOINT_COMMANDS]
+    for override in overrides(zeta_mm):
+        command += ["-p", override]
+    return command
+
+
+def reference(zeta_mm: float) -> dict[str, np.ndarray]:
+    values = inprocess.values_from_params_file(
+        inprocess.default_params_file(), dict(map(parse_override, overrides(zeta_mm)))
+    )
+    return inprocess.run(values).arrays()
+
+
+@pytest.fixture(scope="module")
+def concurrent_runs(tmp_path_factory) -> dict:
+    """Both graph runs started together; their torques, domains, outputs and wall time."""
+    domains = [claim_domain_id(set_environment=False) for _ in ZETAS_MM]
+    probes = [TorqueProbe(domain) for domain in domains]
+    processes = []
+    started = time.monotonic()
+    try:
+        for domain, zeta_mm in zip(domains, ZETAS_MM, strict=True):
+            log_dir = tmp_path_factory.mktemp(f"zeta_{zeta_mm:g}mm".replace(".", "p"))
+            processes.append(
+                subprocess.Popen(
+                    bringup_command(domain, log_dir, zeta_mm),
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT,
+                    text=True,
+                )
+            )
+        outputs = [process.communicate(timeout=RUN_TIMEOUT_S)[0] for process in processes]
+        wall_s = time.monotonic() - started
+    finally:
+        for process in processes:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+        for probe in probes:
+            probe.close()
+    print(f"\ntwo concurrent graph runs took {wall_s:.1f} s of wall time")
+    return {
+        "domains": domains,
+        "codes": [process.returncode for process in processes],
+        "outputs": outputs,
+        "torques": [probe.torques() for probe in probes],
+        "wall_s": wall_s,
+    }
+
+
+def test_concurrent_runs_use_different_domains_and_both_complete(concurrent_runs) -> None:
+    first, second = concurrent_runs["domains"]
+    assert first != second
+    for code, output in zip(concurrent_runs["codes"], concurrent_runs["outputs"], strict=True):
+        assert code == 0, output
+        assert "bringup: run complete" in output
+
+
+def test_concurrent_runs_each_equal_their_own_in_process_reference(concurrent_runs) -> None:
+    references = [reference(zeta_mm) for zeta_mm in ZETAS_MM]
+    # The cases part at the first contact; from there a message from the other graph shows.
+    steps = min(len(r["tau_nm"]) for r in references)
+    differ = np.flatnonzero(
+        np.any(references[0]["tau_nm"][:steps] != references[1]["tau_nm"][:steps], axis=1)
+    )
+    assert differ.size > 0
+    for (stamps, torques), expected in zip(concurrent_runs["torques"], references, strict=True):
+        # The probe's subscription may match the controller's publisher a few steps after the
+        # start (volatile QoS); it must hold every step from its first one to the end.
+        offset = int(np.searchsorted(expected["stamp_ns"], stamps[0]))
+        assert offset < differ[0], "the capture starts after the runs part"
+        end = offset + len(stamps)
+        assert end >= len(expected["stamp_ns"]) - 1  # the probe may miss the very last
+        np.testing.assert_array_equal(stamps, expected["stamp_ns"][offset:end])
+        np.testing.assert_array_equal(torques, expected["tau_nm"][offset:end])
