@@ -48,9 +48,7 @@ class PhaseSupervisorNode(Node):
         self._phase = self.create_publisher(String, topics.PHASE, LATCHED)
         self._wall = self.create_publisher(PoseStamped, topics.WALL_ESTIMATE, LATCHED)
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
-        self.create_subscription(
-            WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP
-        )
+        self.create_subscription(WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP)
         self._publish_phase_and_wall(0)
 
     def _on_joints(self, message: JointState) -> None:

@@ -57,9 +57,7 @@ class SurfaceControllerNode(Node):
         self.create_subscription(
             DiagnosticArray, topics.SUPERVISOR_STATUS, self._on_status, LOCKSTEP
         )
-        self.create_subscription(
-            WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP
-        )
+        self.create_subscription(WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP)
 
     def _on_joints(self, message: JointState) -> None:
         sample = conversions.joint_sample(message)
