@@ -28,7 +28,7 @@ from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from surface_following import conversions, settings, topics
+from surface_following import conversions, dds_profile, settings, topics
 from surface_following.isolation import claim_domain_id
 from surface_following.parameters import ParameterError, ParameterSpec
 from surface_following.procstats import ProcHistory
@@ -194,6 +194,7 @@ def run_graph(
     """
     expected = {**EXPECTED_MATCHES, **(expected or {})}
     extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
+    dds_profile.apply_default()  # before the children start: they inherit it
     children = start_nodes(param_files, log_dir, extra)
     everyone = [*children, *watched]
     histories = [ProcHistory(c.name, c.process.pid) for c in everyone]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import yaml
 
-from surface_following import __version__, preflight, topics
+from surface_following import __version__, dds_profile, preflight, topics
 from surface_following.bringup import (
     BringupError,
     Child,
@@ -179,6 +179,7 @@ def main(args: list[str] | None = None) -> int:
         for run in runs:  # every run's configuration, before anything starts
             preflight.check([params_file], [*overrides, *run.overrides()])
         domain = claim_domain_id()
+        dds_profile.apply_default()  # the recorder and the nodes inherit it
         sweep_dir.mkdir(parents=True, exist_ok=True)
         print(f"experiment: {len(runs)} runs into {sweep_dir} (ROS_DOMAIN_ID={domain})")
         started = time.monotonic()

@@ -13,6 +13,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
+from surface_following import dds_profile
 from surface_following.parameters import ParameterError
 from surface_following_core.errors import SurfaceFollowingError
 
@@ -59,6 +60,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     A bad parameter exits with code 2 and one line naming the node, key and value
     (no traceback: it is the user's input, not a bug).
     """
+    dds_profile.apply_default()
     rclpy.init(args=args)
     node: Node | None = None
     try:
