@@ -56,6 +56,11 @@ arm_sim:
     seed: 0
     tail_s: 0.5
     clock_rate_hz: 100.0        # sim time for logs and tools; the lockstep goes by stamps
+    # safety at the drives (README 'Safety'): wall-time watchdog, motor brake -D·qd
+    command_timeout_s: 3.0      # >= 2 x retransmit_after_s (1.0); the graph runs at ~0.2x real time
+    start_timeout_s: 10.0       # the first command: start-up matching may need retransmissions
+    brake_damping_nms_per_rad: [50.0, 5.0]
+    brake_max_s: 1.0
 
 phase_supervisor:
   ros__parameters:
@@ -68,6 +73,7 @@ phase_supervisor:
     normal_velocity_bound_mps: 0.02
     dwell_s: 0.03
     constrained_on_arrival: true
+    max_contact_force_n: 120.0  # safety: SAFE_STOP above this |F| (sensor range 130 N)
 
 surface_controller:
   ros__parameters:

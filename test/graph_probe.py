@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.serialization import deserialize_message
 
 from surface_following import conversions, topics
 from surface_following.bringup import executable
 
 TOPIC_TYPES = {topic: message_type for topic, (message_type, _) in topics.GRAPH.items()}
-LATCHED_TOPICS = {topics.PHASE, topics.WALL_ESTIMATE}
+LATCHED_TOPICS = {topics.PHASE, topics.WALL_ESTIMATE, topics.ARM_SAFETY}
 
 
 @dataclass
@@ -79,7 +79,7 @@ def run_graph(overrides: list[str], timeout_s: float = 600.0) -> Capture:
         node.create_subscription(
             message_type, topic, capture.payloads[topic].append, qos, raw=True
         )
-    executor = SingleThreadedExecutor(context=context)
+    executor = EventsExecutor(context=context)  # keeps up with the graph under load
     executor.add_node(node)
     stop = threading.Event()
 

@@ -7,28 +7,75 @@ encoder-quantised position, velocity, effort = applied torque), ``/ft_sensor/raw
 ``/arm_sim/tip``. Step ``k+1`` happens when ``/surface_controller/joint_commands``
 stamped ``t_k`` arrives. The run starts on ``/arm_sim/start`` (or once the graph matched,
 with ``start_when_matched``) and the node exits when the scenario is over.
+
+Safety (the drives' side; :mod:`surface_following.actuator_safety`, README 'Safety'):
+
+* Limits: the plant saturates every torque at ``torque_limits_nm`` and its speed governor
+  brakes a joint above ``velocity_limit_radps``; both are counted.
+* Bad commands: each command is checked before it reaches pybullet. A stale stamp (older
+  than the awaited step: a repeat answering a retransmission) is ignored and counted. A
+  wrong length, unknown joint names, NaN/inf efforts or a future stamp reject the command:
+  the step is taken with the safe torque ``sat(-D qd_measured)``
+  (``brake_damping_nms_per_rad``), counted per reason, and logged at most once per second
+  per reason with the count.
+* Watchdog: when the awaited command is more than ``command_timeout_s`` late (wall time;
+  ``start_timeout_s`` for the first command of the run, while late DDS matching may still
+  need retransmissions; both at least 2 x ``retransmit_after_s``, checked at start; a
+  stall of arm_sim's own timer counts at most 0.5 s per poll), the node logs and publishes the
+  fault, free-runs the plant with the brake torque -- publishing every step as usual, so a
+  recorder sees the arm stop -- until the joints are still (``|qd| < 0.01 rad/s``) or
+  ``brake_max_s`` of sim time passed, and exits with code 3 (``EXIT_COMMAND_TIMEOUT``).
+  The last torque is never held.
+* Stop: the first SIGINT or SIGTERM during a run brakes the same way, then the node exits
+  with code 0; a second signal ends it at once. (rclpy's own handlers are replaced in
+  ``main``: rclpy shuts the context down on SIGINT, after which nothing can be published.)
+* ``/arm_sim/safety`` (DiagnosticArray, transient local) reports the state, the fault and
+  the counters, only when they change (rejections, state and fault at once, other counters
+  at most every 100 servo steps), never every step.
 """
 
 from __future__ import annotations
 
+import signal
 import time
+from types import FrameType
 
 import numpy as np
+import rclpy.signals
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
-from surface_following import conversions, description, settings, topics
+from surface_following import actuator_safety, conversions, description, settings, topics
+from surface_following.actuator_safety import (
+    CommandCheck,
+    CommandWatchdog,
+    LogThrottle,
+    SafetyCounters,
+    SafetyReport,
+)
 from surface_following.node_main import run_node
 from surface_following.parameters import declare_parameters
 from surface_following.plant import ArmPlant, StepResult
-from surface_following.qos import LOCKSTEP
+from surface_following.qos import LATCHED, LOCKSTEP
 from surface_following_core.trajectory import CdabcTrajectory
 
 MATCH_SETTLE_POLLS = 10  # x 50 ms
-RETRANSMIT_CHECK_S = 0.1
+RETRANSMIT_CHECK_S = 0.1  # wall-time poll of the retransmission and the watchdog [s]
+WATCHDOG_MAX_POLL_GAP_S = 0.5  # a longer gap between polls is a stall of arm_sim itself
+REJECT_LOG_PERIOD_S = 1.0  # at most one log line per rejection reason and second (wall)
+SAFETY_REPORT_EVERY_STEPS = 100  # counters other than rejections: at most every 100 steps
+BRAKE_STEPS_PER_TICK = 20  # brake free-run: servo steps per executor callback
+BRAKE_TICK_S = 0.001
+EXIT_COMMAND_TIMEOUT = 3
+_LEVELS = {
+    "OK": DiagnosticStatus.OK,
+    "WARN": DiagnosticStatus.WARN,
+    "ERROR": DiagnosticStatus.ERROR,
+}
 
 
 class ArmSimNode(Node):
@@ -63,7 +110,18 @@ class ArmSimNode(Node):
         self._recent: list[StepResult] = []
         self._published_at = 0.0
         self._retransmit_after_s = values["retransmit_after_s"]
+        self._start_timeout_s, self._command_timeout_s = settings.watchdog_timeouts(name, values)
+        self._watchdog = CommandWatchdog(WATCHDOG_MAX_POLL_GAP_S)
+        self._brake_max_steps = max(
+            1, round(values["brake_max_s"] * 1e9) // self._timing.servo_period_ns
+        )
+        self._brake_steps = 0
+        self._brake_exit_code = 0
+        self._safety = SafetyCounters()
+        self._report = SafetyReport(SAFETY_REPORT_EVERY_STEPS)
+        self._reject_log = LogThrottle(REJECT_LOG_PERIOD_S)
         self.retransmissions = 0
+        self.stop_requested = False
         self.done = False
         self.exit_code = 0
         self._clock_publisher = self.create_publisher(Clock, topics.CLOCK, LOCKSTEP)
@@ -72,9 +130,11 @@ class ArmSimNode(Node):
         self._temperature = self.create_publisher(Temperature, topics.FT_TEMPERATURE, LOCKSTEP)
         self._contact = self.create_publisher(WrenchStamped, topics.TRUE_CONTACT, LOCKSTEP)
         self._tip = self.create_publisher(PointStamped, topics.TRUE_TIP, LOCKSTEP)
+        self._safety_publisher = self.create_publisher(DiagnosticArray, topics.ARM_SAFETY, LATCHED)
         self.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, LOCKSTEP)
         self.create_service(Trigger, topics.START_SERVICE, self._on_start)
         self._match_timer = self.create_timer(0.05, self._start_if_matched)
+        self._report_safety()
 
     def _start_if_matched(self) -> None:
         """With ``start_when_matched``: start once the lockstep graph has been complete for
@@ -98,14 +158,77 @@ class ArmSimNode(Node):
     def _begin(self) -> None:
         self._match_timer.cancel()
         self._step = 0
+        self._safety.state = "running"
         self.get_logger().info(f"run starts: {self._last_step} servo steps")
+        self._watchdog.restart(time.monotonic(), self._start_timeout_s)
         self._advance(self._plant.initial_result())
-        self.create_timer(RETRANSMIT_CHECK_S, self._retransmit_if_stalled)
+        self._wall_timer = self.create_timer(RETRANSMIT_CHECK_S, self._on_wall_timer)
 
     def _advance(self, result: StepResult) -> None:
         self._recent = [*self._recent[-1:], result]
         self._published_at = time.monotonic()
         self._publish(result)
+        self._report_safety()
+
+    def _on_wall_timer(self) -> None:
+        """While waiting for a command: the watchdog, then the retransmission."""
+        if self._safety.state != "running":
+            return
+        if self._watchdog.waited_too_long(time.monotonic()):
+            self._trip_watchdog()
+        else:
+            self._retransmit_if_stalled()
+
+    def _trip_watchdog(self) -> None:
+        self._safety.watchdog_trips += 1
+        self._safety.fault = "command_timeout"
+        self.get_logger().error(
+            f"watchdog: no command for step {self._step} within {self._watchdog.timeout_s} s "
+            "(wall time; start_timeout_s for step 0, else command_timeout_s): braking, then "
+            "exiting with code "
+            f"{EXIT_COMMAND_TIMEOUT}"
+        )
+        self._start_brake(EXIT_COMMAND_TIMEOUT)
+
+    def request_stop(self, reason: str) -> None:
+        """Stop on request (a signal): brake first if a run is under way, then exit."""
+        if self._safety.state == "running":
+            self.get_logger().warn(f"{reason}: braking before exit")
+            self._start_brake(self.exit_code)
+        elif self._safety.state != "braking":
+            self.get_logger().info(f"{reason}: exiting")
+            self.done = True
+
+    def _start_brake(self, exit_code: int) -> None:
+        self._safety.state = "braking"
+        self._brake_exit_code = exit_code
+        self._report_safety()
+        self.create_timer(BRAKE_TICK_S, self._brake_tick)
+
+    def _brake_tick(self) -> None:
+        """Free-run the plant with the brake torque, a few steps per callback."""
+        if self.done:
+            return
+        for _ in range(BRAKE_STEPS_PER_TICK):
+            qd = self._recent[-1].qd_radps
+            if actuator_safety.brake_over(qd, self._brake_steps, self._brake_max_steps):
+                self._finish_brake(qd)
+                return
+            self._brake_steps += 1
+            self._safety.brake_steps = self._brake_steps
+            self._step += 1
+            self._advance(self._plant.step(self._plant.safe_torque()))
+
+    def _finish_brake(self, qd: np.ndarray) -> None:
+        still = "still" if actuator_safety.is_still(qd) else "NOT still"
+        self.get_logger().warn(
+            f"braked for {self._brake_steps} servo steps: joints {still} "
+            f"(|qd| = {np.abs(qd).round(4).tolist()} rad/s); exit code {self._brake_exit_code}"
+        )
+        self._safety.state = "stopped"
+        self._report_safety()
+        self.exit_code = self._brake_exit_code
+        self.done = True
 
     def _retransmit_if_stalled(self) -> None:
         """Publish the last two steps again when their command is overdue.
@@ -114,7 +237,7 @@ class ArmSimNode(Node):
         would stall the lockstep; every node answers a repeated input with the output it
         cached for that stamp, so a repeat changes no result.
         """
-        if self.done or time.monotonic() - self._published_at < self._retransmit_after_s:
+        if time.monotonic() - self._published_at < self._retransmit_after_s:
             return
         self.retransmissions += 1
         self.get_logger().warn(
@@ -127,15 +250,54 @@ class ArmSimNode(Node):
             self._publish(result)
 
     def _on_command(self, message: JointState) -> None:
-        command = conversions.joint_sample(message)
-        if self._step < 0 or command.stamp_ns != self._timing.step_stamp(self._step):
-            return  # not the command this step waits for (e.g. a repeat): ignored
+        if self._safety.state != "running":
+            return  # not started, braking or over
+        check = actuator_safety.check_command(
+            message.name,
+            message.effort,
+            conversions.from_time(message.header.stamp),
+            self._timing.step_stamp(self._step),
+        )
+        if check.stale:
+            self._safety.stale_commands += 1  # a repeat answering a retransmission
+            return
+        torque = check.torque_nm if check.accepted else self._reject(check)
+        self._watchdog.restart(time.monotonic(), self._command_timeout_s)
         if self._step >= self._last_step:
-            self.get_logger().info(f"scenario complete after {self._step} steps")
-            self.done = True
+            self._complete()
             return
         self._step += 1
-        self._advance(self._plant.step(command.effort))
+        self._advance(self._plant.step(torque))
+
+    def _reject(self, check: CommandCheck) -> np.ndarray:
+        """Count and (rate-limited) log a rejected command; return the safe torque."""
+        torque = self._plant.safe_torque()
+        self._safety.rejected[check.reason] += 1
+        if count := self._reject_log.event(check.reason, time.monotonic()):
+            self.get_logger().warn(
+                f"rejected the command for step {self._step} ({check.reason}: {check.detail}); "
+                f"applying the brake torque {torque.round(3).tolist()} N·m "
+                f"({count} {check.reason} rejection(s) since the last such line)"
+            )
+        return torque
+
+    def _complete(self) -> None:
+        self.get_logger().info(f"scenario complete after {self._step} steps")
+        self._safety.state = "done"
+        self._report_safety()
+        self.done = True
+
+    def _report_safety(self) -> None:
+        """Publish ``/arm_sim/safety`` when :class:`SafetyReport` says it is due."""
+        plant = self._plant
+        self._safety.torque_saturations = plant.torque_saturation_count
+        self._safety.speed_limit_events = plant.speed_limit_count
+        self._safety.overspeed_steps = plant.velocity_limit_count
+        pairs = self._report.due(self._safety, max(self._step, 0))
+        if pairs is not None:
+            self._safety_publisher.publish(
+                safety_message(plant.time_ns, self._safety.level, self._safety.fault, pairs)
+            )
 
     def _publish(self, result: StepResult) -> None:
         """The joint state first: it is all the controller waits for (critical path)."""
@@ -160,8 +322,41 @@ class ArmSimNode(Node):
             self._clock_publisher.publish(conversions.clock(stamp))
 
 
+def safety_message(
+    stamp_ns: int, level: str, fault: str, pairs: list[tuple[str, str]]
+) -> DiagnosticArray:
+    """``/arm_sim/safety``: one status ``arm_sim``, message = the fault, values = counters."""
+    message = DiagnosticArray()
+    message.header.stamp = conversions.to_time(stamp_ns)
+    entry = DiagnosticStatus(level=_LEVELS[level], name="arm_sim", hardware_id="drives")
+    entry.message = fault
+    entry.values = [KeyValue(key=key, value=value) for key, value in pairs]
+    message.status = [entry]
+    return message
+
+
+def _node_that_brakes_on_signals() -> ArmSimNode:
+    """The node, with SIGINT/SIGTERM routed to :meth:`ArmSimNode.request_stop`.
+
+    rclpy's handlers would shut the context down before the node could publish its
+    braking; the first signal requests the stop, a second one ends the process at once.
+    """
+    node = ArmSimNode()
+    rclpy.signals.uninstall_signal_handlers()
+
+    def on_signal(number: int, _frame: FrameType | None) -> None:
+        if node.stop_requested:
+            raise KeyboardInterrupt
+        node.stop_requested = True
+        node.request_stop(signal.Signals(number).name)
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    return node
+
+
 def main(args: list[str] | None = None) -> int:
-    return run_node(ArmSimNode, args)
+    return run_node(_node_that_brakes_on_signals, args)
 
 
 if __name__ == "__main__":

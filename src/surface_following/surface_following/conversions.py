@@ -184,7 +184,8 @@ def supervisor_status(output: SupervisorOutput) -> DiagnosticArray:
     """DiagnosticArray stamped with the step it answers; the phase is the status message."""
     message = DiagnosticArray()
     message.header.stamp = to_time(output.stamp_ns)
-    entry = DiagnosticStatus(level=DiagnosticStatus.OK, name=STATUS_NAME)
+    level = DiagnosticStatus.ERROR if output.phase is Phase.SAFE_STOP else DiagnosticStatus.OK
+    entry = DiagnosticStatus(level=level, name=STATUS_NAME)
     entry.message = output.phase.value
     entry.hardware_id = "host"
     impact = "" if output.impact_stamp_ns is None else str(output.impact_stamp_ns)
@@ -194,6 +195,7 @@ def supervisor_status(output: SupervisorOutput) -> DiagnosticArray:
         KeyValue(key="impact_stamp_ns", value=impact),
         KeyValue(key="normal_force_n", value=repr(float(output.normal_force_n))),
         KeyValue(key="normal_velocity_mps", value=repr(float(output.normal_velocity_mps))),
+        KeyValue(key="force_limit_events", value=str(output.force_limit_events)),
     ]
     message.status = [entry]
     return message

@@ -67,12 +67,21 @@ physics step, so it is expressed in the sensor frame at the START of that step, 
 see it): the two differ by ``|qd1 + qd2| dt`` (6e-5 rad at 0.5 rad/s, 2e-3 rad at the
 speed limit).
 
-Velocity limit
---------------
-pybullet does not enforce URDF velocity limits under torque control. The plant does not
-clamp velocities either: it counts, per joint, the servo periods that end with
-``|qd| > velocity_limit_radps`` and flags them in :class:`StepResult`; the safety layer acts
-on them. (pybullet's own ``maxJointVelocity`` cap, 100 rad/s = 5.3 x the limit, is left.)
+Actuator limits and brake (:mod:`surface_following.actuator_safety`)
+--------------------------------------------------------------------
+* Torque: every command is saturated at ``torque_limits_nm`` (counted per joint).
+* Speed: pybullet does not enforce URDF velocity limits under torque control; the drives
+  do, with a speed governor on the encoder velocity of the previous period: while a joint
+  runs faster than ``velocity_limit_radps``, its torque along the motion is at most
+  ``-D (|qd_measured| - v_limit)`` (``D = brake_damping_nms_per_rad``), i.e. a torque that
+  would accelerate it further is replaced by one that brakes it back to the limit (counted
+  per joint, ``speed_limited``). Below the limit nothing changes. The velocity itself is
+  not clamped: the servo periods that end with true ``|qd| > velocity_limit_radps`` are
+  counted and flagged as before (the governor acts one period late, through the filter).
+  (pybullet's own ``maxJointVelocity`` cap, 100 rad/s = 5.3 x the limit, is left.)
+* Brake: :meth:`ArmPlant.safe_torque` is the motor brake ``sat(-D qd_measured)`` for the
+  next period, the torque ``arm_sim`` applies instead of a rejected command and after a
+  watchdog trip or a stop request.
 """
 
 from __future__ import annotations
@@ -86,6 +95,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
+from surface_following.actuator_safety import brake_torque, govern_speed
 from surface_following.plant_sensors import Encoder, FtSensorModel
 from surface_following_core.constraint import Wall
 from surface_following_core.errors import (
@@ -174,6 +184,8 @@ class PlantConfig:
         ft_force_saturation_n, ft_moment_saturation_nm: measuring range per axis.
         torque_limits_nm: motor torque limits (2,) [N m] (paper: 245, 40).
         velocity_limit_radps: joint speed limit [rad/s] (paper: 3 rev/s).
+        brake_damping_nms_per_rad: brake damping ``D`` (2,) [N m s/rad], > 0: the safe
+            torque ``-D qd`` and the gain of the speed governor.
         gravity_mps2: magnitude of gravity [m/s^2], along -z.
         seed: seed of the F/T noise (int >= 0).
         q0_rad: initial joint angles (2,) [rad]; the tip must not start inside the wall.
@@ -216,6 +228,7 @@ class PlantConfig:
     ft_moment_saturation_nm: float = 10.0
     torque_limits_nm: tuple[float, float] = (245.0, 40.0)
     velocity_limit_radps: float = 6.0 * math.pi
+    brake_damping_nms_per_rad: tuple[float, float] = (50.0, 5.0)
     gravity_mps2: float = 9.81
     seed: int = 0
     q0_rad: tuple[float, float] = (0.0, 1.5)
@@ -303,6 +316,13 @@ class PlantConfig:
             if limit <= 0.0:
                 raise ConfigError(f"{prefix}torque_limits_nm[{i}] must be > 0, got {limit!r}")
         values["torque_limits_nm"] = limits
+        damping = _tuple(prefix + "brake_damping_nms_per_rad", self.brake_damping_nms_per_rad, 2)
+        for i, value in enumerate(damping):
+            if value <= 0.0:
+                raise ConfigError(
+                    f"{prefix}brake_damping_nms_per_rad[{i}] must be > 0, got {value!r}"
+                )
+        values["brake_damping_nms_per_rad"] = damping
         values["q0_rad"] = _tuple(prefix + "q0_rad", self.q0_rad, 2)
         for name, value in values.items():
             object.__setattr__(self, name, value)
@@ -346,6 +366,7 @@ class StepResult:
         encoder_counts: shape (2,), int64.
         tau_applied_nm: torque applied during the period (after saturation), shape (2,).
         torque_saturated: per joint, True if the command was clipped, shape (2,) bool.
+        speed_limited: per joint, True if the speed governor changed the torque, (2,) bool.
         velocity_limit_exceeded: per joint, ``|qd| > velocity_limit_radps``, shape (2,) bool.
         ft_raw: raw F/T samples taken during the period, (n, 6) [N, N m], sensor frame,
             the tool's wrench on the sensor plus bias, drift, noise, saturation.
@@ -368,6 +389,7 @@ class StepResult:
     encoder_counts: np.ndarray
     tau_applied_nm: np.ndarray
     torque_saturated: np.ndarray
+    speed_limited: np.ndarray
     velocity_limit_exceeded: np.ndarray
     ft_raw: np.ndarray
     ft_time_ns: np.ndarray
@@ -463,6 +485,8 @@ class ArmPlant:
         )
         self._t1_limit, self._t2_limit = config.torque_limits_nm
         self._v_limit = config.velocity_limit_radps
+        self._damping = config.brake_damping_nms_per_rad
+        self._qd_measured = (0.0, 0.0)
 
         cid = p.connect(p.DIRECT)
         if cid < 0:
@@ -622,7 +646,9 @@ class ArmPlant:
         self._sample_count = 0
         self._torque_saturations = [0, 0]
         self._velocity_violations = [0, 0]
+        self._speed_limit_events = [0, 0]
         self._ft_saturations = 0
+        self._qd_measured = (float(qd[0]), float(qd[1]))
         c1, c2 = self._encoder.counts(q)
         resolution = self._encoder.resolution_rad
         # Refresh the contact manifold (no solver pass: forces are zero, depth is geometric).
@@ -638,6 +664,7 @@ class ArmPlant:
             encoder_counts=np.array((c1, c2), dtype=np.int64),
             tau_applied_nm=np.zeros(2),
             torque_saturated=np.zeros(2, dtype=bool),
+            speed_limited=np.zeros(2, dtype=bool),
             velocity_limit_exceeded=np.abs(qd) > self._v_limit,
             ft_raw=np.zeros((0, 6)),
             ft_time_ns=np.zeros(0, dtype=np.int64),
@@ -659,7 +686,8 @@ class ArmPlant:
     # -- the servo step -----------------------------------------------------------------
 
     def step(self, tau: object) -> StepResult:
-        """Apply ``tau`` (2,) [N m] (saturated at the motor limits) for one servo period.
+        """Apply ``tau`` (2,) [N m] for one servo period, saturated at the motor limits and
+        limited by the speed governor (module docstring).
 
         Raises:
             ShapeError: if ``tau`` is not shape (2,).
@@ -682,6 +710,14 @@ class ArmPlant:
             t2 = math.copysign(l2, t2)
             self._torque_saturations[1] += 1
         forces = (t1, t2)
+        v1, v2 = self._qd_measured
+        limited = (False, False)
+        if abs(v1) > self._v_limit or abs(v2) > self._v_limit:
+            forces, limited = govern_speed(
+                forces, self._qd_measured, self._v_limit, self._damping, (l1, l2)
+            )
+            for j in (0, 1):
+                self._speed_limit_events[j] += limited[j]
 
         cid = self._cid
         arm = self._arm
@@ -734,6 +770,7 @@ class ArmPlant:
         if over[1]:
             self._velocity_violations[1] += 1
         counts, q_meas, qd_meas = self._encoder.measure(q)
+        self._qd_measured = (float(qd_meas[0]), float(qd_meas[1]))
         contact = self.contact_state()
         x = forward(self._arm_params, q)
         return StepResult(
@@ -745,6 +782,7 @@ class ArmPlant:
             encoder_counts=counts,
             tau_applied_nm=np.array(forces),
             torque_saturated=np.array((sat1, sat2)),
+            speed_limited=np.array(limited),
             velocity_limit_exceeded=over,
             ft_raw=raw,
             ft_time_ns=np.array(sample_ns, dtype=np.int64),
@@ -757,6 +795,11 @@ class ArmPlant:
             tip_position_m=x,
             phi_true_m=self._true_wall.phi(x),
         )
+
+    def safe_torque(self) -> np.ndarray:
+        """The motor brake for the next period: ``sat(-D qd_measured)`` (2,) [N m], with the
+        encoder velocity of the last period (the one published as the joint velocity)."""
+        return brake_torque(self._qd_measured, self._damping, self._config.torque_limits_nm)
 
     # -- state and ground truth ---------------------------------------------------------
 
@@ -862,6 +905,11 @@ class ArmPlant:
     def torque_saturation_count(self) -> tuple[int, int]:
         """Per joint, the servo periods whose torque command was clipped."""
         return (self._torque_saturations[0], self._torque_saturations[1])
+
+    @property
+    def speed_limit_count(self) -> tuple[int, int]:
+        """Per joint, the servo periods whose torque the speed governor changed."""
+        return (self._speed_limit_events[0], self._speed_limit_events[1])
 
     @property
     def velocity_limit_count(self) -> tuple[int, int]:

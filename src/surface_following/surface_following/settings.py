@@ -137,10 +137,31 @@ def plant_config(node_name: str, values: dict[str, Any], q0_rad: tuple[float, fl
             ft_bias=tuple(values["ft_bias"]),
             ft_temperature_coefficients_per_k=tuple(values["ft_temperature_coefficients_per_k"]),
             torque_limits_nm=tuple(values["torque_limits_nm"]),
+            brake_damping_nms_per_rad=tuple(values["brake_damping_nms_per_rad"]),
             q0_rad=q0_rad,
             **{name: values[name] for name in names},
         ),
     )
+
+
+#: The watchdog must leave room for this many retransmissions of an overdue step.
+COMMAND_TIMEOUT_PER_RETRANSMIT = 2.0
+
+
+def watchdog_timeouts(node_name: str, values: dict[str, Any]) -> tuple[float, float]:
+    """``(start_timeout_s, command_timeout_s)`` [s], checked against ``retransmit_after_s``.
+
+    A lost message is answered by a retransmission after ``retransmit_after_s`` (wall
+    time); the watchdog must not trip before the retransmissions had a chance.
+    """
+    retransmit = values["retransmit_after_s"]
+    for key in ("start_timeout_s", "command_timeout_s"):
+        if values[key] < COMMAND_TIMEOUT_PER_RETRANSMIT * retransmit:
+            raise ParameterError(
+                f"node '{node_name}': {key}={values[key]} must be at least "
+                f"{COMMAND_TIMEOUT_PER_RETRANSMIT:g} x retransmit_after_s={retransmit}"
+            )
+    return values["start_timeout_s"], values["command_timeout_s"]
 
 
 def trajectory_config(values: dict[str, Any]) -> TrajectoryConfig:
@@ -235,6 +256,14 @@ PHASE_SUPERVISOR = (
         True,
         "Switch to CONSTRAINED when the trajectory reaches A without an impact.",
     ),
+    S(
+        "max_contact_force_n",
+        120.0,
+        "Safety limit: a measured |F| above this makes the supervisor command SAFE_STOP "
+        "(the controller brakes with F_v) for the rest of the run [N].",
+        1.0,
+        1000.0,
+    ),
 )
 
 
@@ -252,6 +281,7 @@ def phase_config(node_name: str, values: dict[str, Any]) -> PhaseConfig:
             normal_velocity_bound_mps=values["normal_velocity_bound_mps"],
             dwell_s=values["dwell_s"],
             constrained_on_arrival=values["constrained_on_arrival"],
+            max_contact_force_n=values["max_contact_force_n"],
         ),
     )
 
@@ -367,6 +397,37 @@ ARM_SIM = (
         "Joint speed limit (paper: 3 rev/s) [rad/s].",
         0.1,
         1000.0,
+    ),
+    S(
+        "brake_damping_nms_per_rad",
+        [50.0, 5.0],
+        "Motor brake D: safe torque -D·qd (rejected command, watchdog, stop) and gain of "
+        "the speed governor above velocity_limit_radps [N·m·s/rad].",
+        0.01,
+        10000.0,
+    ),
+    S(
+        "command_timeout_s",
+        3.0,
+        "Watchdog: brake and exit non-zero when the awaited command is this late (wall "
+        "time); at least 2 x retransmit_after_s [s].",
+        0.02,
+        600.0,
+    ),
+    S(
+        "start_timeout_s",
+        10.0,
+        "Watchdog bound for the run's first command, while late DDS matching may still "
+        "need retransmissions (wall time); at least 2 x retransmit_after_s [s].",
+        0.02,
+        600.0,
+    ),
+    S(
+        "brake_max_s",
+        1.0,
+        "Longest simulated time the brake runs after a watchdog trip or a stop request [s].",
+        0.001,
+        60.0,
     ),
     S("seed", 0, "Seed of the sensor noise.", 0, 2**31 - 1),
     S("tail_s", 0.5, "Simulated time after the trajectory ends [s].", 0.0, 3600.0),

@@ -11,6 +11,7 @@ from std_msgs.msg import String
 
 from surface_following.qos import LATCHED, LOCKSTEP
 from surface_following.topic_names import (
+    ARM_SAFETY,
     BETA_HAT,
     CLOCK,
     DESIRED_TIP,
@@ -31,6 +32,7 @@ from surface_following.topic_names import (
 )
 
 __all__ = [
+    "ARM_SAFETY",
     "BETA_HAT",
     "CLOCK",
     "DESIRED_TIP",
@@ -72,6 +74,7 @@ GRAPH: dict[str, tuple[type, QoSProfile]] = {
     NORMAL: (Vector3Stamped, LOCKSTEP),
     TRUE_CONTACT: (WrenchStamped, LOCKSTEP),
     TRUE_TIP: (PointStamped, LOCKSTEP),
+    ARM_SAFETY: (DiagnosticArray, LATCHED),
 }
 
 # topic -> (publishers, subscribers) the four nodes need matched before a run may start

@@ -42,7 +42,7 @@ Rules settled here (the paper leaves them open, paper-notes 10):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -57,6 +57,7 @@ class Phase(StrEnum):
     FREE = "FREE"
     TRANSITION = "TRANSITION"
     CONSTRAINED = "CONSTRAINED"
+    SAFE_STOP = "SAFE_STOP"  # terminal: the measured force exceeded its safety limit
 
 
 class ControlMode(StrEnum):
@@ -88,6 +89,8 @@ class PhaseConfig:
         normal_velocity_bound_mps: the paper's ``delta`` on ``|n^T xdot|``.
         dwell_s: how long stable contact must hold before CONSTRAINED (0 = at once).
         constrained_on_arrival: go CONSTRAINED when the trajectory reaches A without impact.
+        max_contact_force_n: a measured force magnitude above this stops the task for good
+            (SAFE_STOP); must exceed ``impact_force_threshold_n``.
     """
 
     mode: ControlMode = ControlMode.TRANSITION_CONTROL
@@ -99,6 +102,7 @@ class PhaseConfig:
     normal_velocity_bound_mps: float = 0.005
     dwell_s: float = 0.05
     constrained_on_arrival: bool = True
+    max_contact_force_n: float = 120.0
     dwell_ns: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -126,6 +130,12 @@ class PhaseConfig:
         non_negative("contact_distance_m", self.contact_distance_m)
         dwell = non_negative("dwell_s", self.dwell_s)
         _flag("constrained_on_arrival", self.constrained_on_arrival)
+        limit = positive("max_contact_force_n", self.max_contact_force_n)
+        if limit <= impact:
+            raise ConfigError(
+                f"max_contact_force_n ({limit!r}) must exceed "
+                f"impact_force_threshold_n ({impact!r})"
+            )
         object.__setattr__(self, "dwell_ns", round(dwell * 1e9))
 
 
@@ -140,6 +150,7 @@ class Observation:
         normal_velocity_mps: ``n^T xdot``, m/s (> 0 towards the wall).
         trajectory_on_wall: the desired trajectory is in its wall segment AB (or its
             re-projection on the estimated wall).
+        force_magnitude_n: ``|f|`` of the measured force, N (for the safety limit).
     """
 
     stamp_ns: int
@@ -147,6 +158,7 @@ class Observation:
     phi_m: float
     normal_velocity_mps: float
     trajectory_on_wall: bool
+    force_magnitude_n: float = 0.0
 
     def __post_init__(self) -> None:
         stamp = self.stamp_ns
@@ -156,6 +168,7 @@ class Observation:
             math.isfinite(self.normal_force_n)
             and math.isfinite(self.phi_m)
             and math.isfinite(self.normal_velocity_mps)
+            and math.isfinite(self.force_magnitude_n)
         ):
             raise NonFiniteError(
                 "observation must be finite, got "
@@ -240,6 +253,16 @@ def next_phase(state: PhaseState, observation: Observation, config: PhaseConfig)
             f"after last_stamp_ns={last}"
         )
     phase = state.phase
+    if phase is Phase.SAFE_STOP:
+        return PhaseDecision(replace(state, last_stamp_ns=stamp), False, "")
+    if observation.force_magnitude_n > config.max_contact_force_n:
+        reason = (
+            f"measured force {observation.force_magnitude_n:.1f} N above "
+            f"max_contact_force_n={config.max_contact_force_n:g} N: safe stop"
+        )
+        return PhaseDecision(
+            replace(state, phase=Phase.SAFE_STOP, last_stamp_ns=stamp), True, reason
+        )
     if phase is Phase.FREE:
         return _step_free(state, observation, config)
     on_wall = observation.trajectory_on_wall

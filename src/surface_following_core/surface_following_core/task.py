@@ -73,6 +73,7 @@ class SupervisorOutput:
         wall_shift_m: estimated offset of the actual wall from the nominal along ``n`` [m].
         impact_stamp_ns: onset of the latest cycle's first impact (None before any).
         normal_force_n: measured ``f_n`` [N]; normal_velocity_mps: ``nᵀẋ`` [m/s].
+        force_limit_events: steps so far whose measured ``|f|`` exceeded the safety limit.
     """
 
     stamp_ns: int
@@ -83,6 +84,7 @@ class SupervisorOutput:
     impact_stamp_ns: int | None
     normal_force_n: float
     normal_velocity_mps: float
+    force_limit_events: int = 0
 
 
 class Supervisor:
@@ -103,6 +105,7 @@ class Supervisor:
         # nominal phi of the tip by stamp, to locate the wall at an impact's onset
         self._phi_nominal: dict[int, float] = {}
         self._history = max(onset_history, phase_config.impact_debounce_samples + 1)
+        self._force_limit_events = 0
 
     @property
     def phase(self) -> Phase:
@@ -117,6 +120,9 @@ class Supervisor:
         x = forward(geometry.arm, q)
         xd = jacobian(geometry.arm, q) @ qd
         f_n = normal_force(force_in_base, normal)
+        magnitude = float(np.linalg.norm(force_in_base))
+        if magnitude > self._config.max_contact_force_n:
+            self._force_limit_events += 1
         self._phi_nominal[stamp_ns] = geometry.nominal_wall.phi(x)
         if len(self._phi_nominal) > self._history:
             del self._phi_nominal[next(iter(self._phi_nominal))]
@@ -126,6 +132,7 @@ class Supervisor:
             phi_m=geometry.wall.phi(x),
             normal_velocity_mps=float(normal @ xd),
             trajectory_on_wall=geometry.trajectory.sample(stamp_ns / NS_PER_S).on_wall,
+            force_magnitude_n=magnitude,
         )
         decision = next_phase(self._state, observation, self._config)
         self._state = decision.state
@@ -146,6 +153,7 @@ class Supervisor:
             impact_stamp_ns=geometry.impact_stamp_ns,
             normal_force_n=f_n,
             normal_velocity_mps=observation.normal_velocity_mps,
+            force_limit_events=self._force_limit_events,
         )
 
 
@@ -215,6 +223,25 @@ class ServoController:
         reference = JointReference(q=sample.q, qd=sample.qd, qdd=sample.qdd)
         normal = geometry.wall.normal
         f_n = normal_force(force_in_base, normal)
+        x = forward(geometry.arm, q)
+        if phase is Phase.SAFE_STOP:
+            # a motor brake: joint damping F_v only, no trajectory, no force, no adaptation
+            brake = -np.asarray(self._gains.f_v_nms_per_rad) * qd
+            limit = np.asarray(self._gains.torque_limit_nm)
+            tau = np.clip(brake, -limit, limit)
+            return ServoOutput(
+                tau_nm=tau,
+                tau_unsaturated_nm=brake,
+                saturated=bool(np.any(np.abs(brake) > limit)),
+                q_d=sample.q,
+                qd_d=sample.qd,
+                x_d=sample.x,
+                e=q - sample.q,
+                e_v=np.asarray(qd, dtype=float),
+                beta_hat=self._state.beta_hat,
+                normal_position_error_m=float(normal @ (x - sample.x)),
+                normal_force_n=f_n,
+            )
         constraint = None
         if phase is not Phase.FREE:
             constraint = constraint_state(geometry.arm, geometry.wall, q, qd)
@@ -222,7 +249,6 @@ class ServoController:
             phase, self._gains, self._state, q, qd, reference, self._dt, constraint, f_n
         )
         self._state = out.state
-        x = forward(geometry.arm, q)
         return ServoOutput(
             tau_nm=out.tau_nm,
             tau_unsaturated_nm=out.tau_unsaturated_nm,

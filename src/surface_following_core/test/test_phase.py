@@ -253,7 +253,7 @@ def test_equal_stamps_are_accepted() -> None:
 
 
 def test_phase_values_are_strings() -> None:
-    assert [p.value for p in Phase] == ["FREE", "TRANSITION", "CONSTRAINED"]
+    assert [p.value for p in Phase] == ["FREE", "TRANSITION", "CONSTRAINED", "SAFE_STOP"]
     assert ControlMode.TRANSITION_CONTROL == "transition"
     assert ControlMode.DIRECT_SWITCH == "direct"
 
@@ -348,3 +348,43 @@ def test_tip_off_the_wall_with_little_force_is_not_in_contact() -> None:
     away = (0.5, -0.002, 0.001, False)
     decisions = run([*IMPACT, *([away] * 20)])
     assert decisions[-1].state.phase is Phase.TRANSITION
+
+
+def test_force_above_the_safety_limit_enters_safe_stop_from_any_phase() -> None:
+    limit = dataclasses.replace(CFG, max_contact_force_n=60.0)
+    too_hard = (40.0, 0.0005, 0.001, True)
+    for prefix in ([FREE_AIR], [*IMPACT], [*IMPACT, *[STABLE] * 6]):
+        state = initial_state()
+        for k, (force, phi, speed, on_wall) in enumerate(prefix):
+            state = next_phase(state, Observation(k * MS, force, phi, speed, on_wall), limit).state
+        before = state.phase
+        k = len(prefix)
+        decision = next_phase(state, Observation(k * MS, *too_hard, force_magnitude_n=61.0), limit)
+        assert decision.state.phase is Phase.SAFE_STOP, before
+        assert decision.changed
+        assert "61.0 N above max_contact_force_n=60 N" in decision.reason
+
+
+def test_safe_stop_is_terminal_even_when_the_force_drops() -> None:
+    limit = dataclasses.replace(CFG, max_contact_force_n=60.0)
+    state = next_phase(
+        initial_state(), Observation(0, 70.0, 0.0, 0.0, False, force_magnitude_n=70.0), limit
+    ).state
+    for k in range(1, 50):
+        decision = next_phase(state, Observation(k * MS, *FREE_AIR), limit)
+        assert decision.state.phase is Phase.SAFE_STOP
+        assert not decision.changed
+        state = decision.state
+
+
+def test_force_at_the_limit_does_not_stop() -> None:
+    limit = dataclasses.replace(CFG, max_contact_force_n=60.0)
+    decision = next_phase(
+        initial_state(), Observation(0, 0.0, -0.01, 0.1, False, force_magnitude_n=60.0), limit
+    )
+    assert decision.state.phase is Phase.FREE
+
+
+def test_safety_limit_must_exceed_the_impact_threshold() -> None:
+    with pytest.raises(ConfigError, match="max_contact_force_n"):
+        dataclasses.replace(CFG, max_contact_force_n=5.0)

@@ -119,3 +119,27 @@ def test_servo_tracks_a_whole_cycle_in_free_space_on_the_rigid_body_model() -> N
             q, qd = rk4_step(beta, q, qd, out.tau_nm, 5e-4)
     assert max(errors) < 1e-3, f"largest tip error {max(errors) * 1e3:.3f} mm"
     assert np.max(torques, axis=0).tolist() < [245.0, 40.0]
+
+
+def test_safe_stop_brakes_with_the_joint_damping_only() -> None:
+    gains = ControlGains(f_v_nms_per_rad=(20.0, 5.0), torque_limit_nm=(245.0, 40.0))
+    servo = ServoController(ARM, WALL, CONFIG, gains, np.array([1.0, 0.2, 0.2]), 1e-3)
+    q = servo.geometry.trajectory.sample(0.0).q
+    qd = np.array([0.5, -2.0])
+    out = servo.step(0, q, qd, Phase.SAFE_STOP, np.array([-100.0, 0.0, 0.0]))
+    np.testing.assert_allclose(out.tau_nm, [-10.0, 10.0])
+    fast = servo.step(MS, q, np.array([0.0, -20.0]), Phase.SAFE_STOP, np.zeros(3))
+    np.testing.assert_allclose(fast.tau_nm, [0.0, 40.0])  # saturated at the motor limit
+    assert fast.saturated
+
+
+def test_supervisor_counts_steps_above_the_force_limit_and_stops() -> None:
+    supervisor = Supervisor(ARM, WALL, CONFIG, PhaseConfig(max_contact_force_n=50.0))
+    q = supervisor.geometry.trajectory.sample(0.0).q
+    outputs = [
+        supervisor.step(k * MS, q, np.zeros(2), np.array([0.0, force, 0.0]))
+        for k, force in enumerate([10.0, 51.0, 52.0, 10.0])
+    ]
+    assert [o.phase for o in outputs] == [Phase.FREE] + [Phase.SAFE_STOP] * 3
+    assert [o.force_limit_events for o in outputs] == [0, 1, 2, 2]
+    assert "safe stop" in outputs[-1].reason
