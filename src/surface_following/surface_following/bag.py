@@ -1,9 +1,17 @@
-"""bag: inspect rosbag2 bags without ros2cli — ``bag info BAG`` (≡ ``ros2 bag info BAG``).
+"""bag: inspect and repair rosbag2 bags without ros2cli — ``bag info BAG``, ``bag repair BAG``.
 
-``bag info`` prints what ``ros2 bag info`` prints on Jazzy (files, size, storage, distro,
-duration, start/end, message count, one line per topic with type, count and serialisation
-format), then the bag's ``custom_data``; ``--verbose`` adds each topic's type hash and
-offered QoS. A path that is not a readable bag gives one line on stderr and exit code 1.
+``bag info`` (≡ ``ros2 bag info BAG``) prints what ``ros2 bag info`` prints on Jazzy
+(files, size, storage, distro, duration, start/end, message count, one line per topic with
+type, count and serialisation format), then the bag's ``custom_data``; ``--verbose`` adds
+each topic's type hash and offered QoS.
+
+``bag repair`` rebuilds a bag whose recorder was killed (no ``metadata.yaml``, an MCAP
+file without footer): every message of the file's readable part goes into a new MCAP file
+and ``metadata.yaml``, marked ``surface_following.repaired`` in ``custom_data``; the
+original files are kept with the suffix ``.orig``. A complete bag is left untouched.
+
+A path that is not a readable bag (or cannot be repaired) gives one ``bag VERB: error:``
+line on stderr and exit code 1.
 """
 
 from __future__ import annotations
@@ -14,7 +22,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from surface_following.bagio import BagError, BagInfo, inspect
+from surface_following.bagio import BagError, BagInfo, RepairResult, inspect, repair
 
 EXIT_ERROR = 1
 INDENT = 19  # width of the longest label ("Topic information: "), as ros2 bag info
@@ -107,14 +115,41 @@ def main(args: list[str] | None = None) -> int:
     info_parser.add_argument(
         "-v", "--verbose", action="store_true", help="also type hashes and offered QoS"
     )
+    repair_parser = verbs.add_parser(
+        "repair",
+        help="rebuild a bag whose recording was killed (keeps the originals as *.orig)",
+        description="Rebuild metadata.yaml and a complete MCAP file from what a killed "
+        "recording left on disk; every readable message is kept, the original files are "
+        "renamed *.orig, custom_data gets surface_following.repaired. A complete bag is "
+        "left as it is.",
+    )
+    repair_parser.add_argument("bag", type=Path, metavar="BAG", help="bag directory")
     options = parser.parse_args(args)
     try:
+        if options.verb == "repair":
+            sys.stdout.write(format_repair(repair(options.bag)))
+            return 0
         info = inspect(options.bag)
     except BagError as error:
-        print(f"bag info: error: {error}", file=sys.stderr)
+        print(f"bag {options.verb}: error: {error}", file=sys.stderr)
         return EXIT_ERROR
     sys.stdout.write(format_info(info, verbose=options.verbose))
     return 0
+
+
+def format_repair(result: RepairResult) -> str:
+    """What ``bag repair`` did, in one or two lines."""
+    if not result.repaired:
+        return f"bag repair: {result.bag}: {result.note}\n"
+    kept = ", ".join(path.name for path in result.kept)
+    lost = (
+        f"; {result.lost_bytes} incomplete bytes at the end dropped" if result.lost_bytes else ""
+    )
+    return (
+        f"bag repair: {result.bag}: recovered {result.message_count} messages on "
+        f"{result.topic_count} topics{lost}\n"
+        f"bag repair: originals kept as {kept}; the bag is marked repaired (truncated)\n"
+    )
 
 
 if __name__ == "__main__":

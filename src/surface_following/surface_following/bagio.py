@@ -14,18 +14,27 @@ and the rosbags writer lacks:
   rosbags MCAP writer's ``close_chunk`` (an undocumented method of rosbags 0.11.9).
 
 A killed recording has no summary, no footer and no ``metadata.yaml``: the readers here
-refuse it with :class:`BagError`; its complete chunks can still be read sequentially (e.g.
-with ``mcap.stream_reader.StreamReader``) until a repair tool rebuilds the bag.
+refuse it with :class:`BagError`. :func:`repair` (``bag repair BAG``) rebuilds it: it reads
+the file record by record up to the first incomplete one, writes a complete MCAP file and
+``metadata.yaml`` from what it recovered (topics with type, type hash and offered QoS from
+the MCAP channels; counts, start and duration from the messages) and marks the bag in
+``custom_data`` (:data:`REPAIRED_KEY`); the original files are kept, renamed ``*.orig``.
+So that a killed recording keeps its ``custom_data`` too, :meth:`BagWriter.open` writes it
+into the MCAP data section as a Metadata record (:data:`CUSTOM_DATA_RECORD`) and flushes.
 
 Timestamps are integer nanoseconds. Reading yields messages in timestamp order.
 """
 
 from __future__ import annotations
 
+import datetime
 import functools
 import os
+import shutil
 import struct
 import sys
+import tempfile
+import zlib
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from io import BytesIO
@@ -33,11 +42,19 @@ from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
 import yaml
+import zstandard
 from rosbags.interfaces import Connection, ConnectionExtRosbag2, Qos
 from rosbags.rosbag2 import Reader, ReaderError, Writer, WriterError
 from rosbags.rosbag2.enums import StoragePlugin
-from rosbags.rosbag2.metadata import dump_qos_v9
-from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
+from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
+from rosbags.rosbag2.storage_mcap import (
+    Channel,
+    McapWriter,
+    write_channel,
+    write_record,
+    write_string,
+    write_uint32,
+)
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -48,6 +65,11 @@ METADATA_FILE = "metadata.yaml"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 DEFAULT_CHUNK_BYTES = 768 * 1024  # the MCAP C++ writer's default chunk size
 DEFAULT_ROS_DISTRO = "jazzy"
+# MCAP Metadata record holding the bag's custom_data, written when the bag is opened
+CUSTOM_DATA_RECORD = "surface_following.custom_data"
+# custom_data key of a bag rebuilt by :func:`repair` (its value says what was recovered)
+REPAIRED_KEY = "surface_following.repaired"
+ORIGINAL_SUFFIX = ".orig"  # the files of a repaired bag as they were before the repair
 
 
 class BagError(Exception):
@@ -67,6 +89,7 @@ class TopicSpec:
     offered_qos: tuple[Qos, ...] = ()
     type_hash: str = ""
     serialization_format: str = SERIALIZATION_FORMAT
+    definition: str = ""  # the stored message definition; empty: from the installed type
 
 
 class RawMessage(NamedTuple):
@@ -260,6 +283,19 @@ class _McapStorage(McapWriter):
         document["custom_data"] = document.get("custom_data") or {}
         super().close(version, yaml.safe_dump(document, sort_keys=False).strip())
 
+    def write_metadata(self, name: str, values: Mapping[str, str]) -> None:
+        """An MCAP Metadata record in the data section (between chunks), flushed."""
+        entries = BytesIO()
+        for key, value in values.items():
+            write_string(entries, key)
+            write_string(entries, value)
+        record = BytesIO()
+        write_string(record, name)
+        write_uint32(record, entries.tell())
+        record.write(entries.getbuffer())
+        write_record(self.bio, 0x0C, record)
+        self.bio.flush()
+
     def end_chunk(self) -> None:
         """Write the pending chunk (if it holds messages) and flush the file."""
         if self.chunk.msgs:
@@ -314,6 +350,8 @@ class BagWriter:
         self._open = True
         for key, value in self._custom_data.items():
             self.set_custom_data(key, value)
+        if self._custom_data:  # survives a SIGKILL (metadata.yaml is only written at close)
+            storage.write_metadata(CUSTOM_DATA_RECORD, self._custom_data)
         return self
 
     def close(self) -> None:
@@ -369,12 +407,15 @@ class BagWriter:
         self._require_open()
         if any(existing.name == spec.name for existing in self._topics):
             raise BagError(f"topic {spec.name} is already in bag {self.path}")
-        try:
-            definition, computed_hash = message_definition(spec.msgtype)
-        except BagError:
-            if not spec.type_hash:
-                raise
-            definition, computed_hash = "", spec.type_hash  # no .msg: raw bytes only
+        if spec.definition and spec.type_hash:  # copied from another bag
+            definition, computed_hash = spec.definition, spec.type_hash
+        else:
+            try:
+                definition, computed_hash = message_definition(spec.msgtype)
+            except BagError:
+                if not spec.type_hash:
+                    raise
+                definition, computed_hash = spec.definition, spec.type_hash
         connection = self._writer.add_connection(
             spec.name,
             spec.msgtype,
@@ -531,7 +572,8 @@ def _load_metadata(bag: Path) -> dict:
         if any(bag.glob("*.mcap")):
             hint = (
                 " (it holds .mcap data: a recording that was killed leaves no metadata; "
-                "its flushed chunks are still in the .mcap file)"
+                f"its flushed chunks are still in the .mcap file: `bag repair {bag}` "
+                "rebuilds the bag)"
             )
         raise BagError(f"{bag} is not a bag: {METADATA_FILE} is missing{hint}")
     try:
@@ -584,7 +626,7 @@ def _check_mcap(path: Path) -> None:
     if size < 2 * len(MCAP_MAGIC) or tail != MCAP_MAGIC:
         raise BagError(
             f"{path} is truncated: {size} bytes and no MCAP footer (the recording was "
-            "interrupted before the bag was closed)"
+            f"interrupted before the bag was closed; `bag repair {path.parent}` rebuilds it)"
         )
 
 
@@ -660,7 +702,9 @@ def inspect(bag: Path | str) -> BagInfo:
     information = _load_metadata(path)
     reader = _open_reader(path)
     try:
-        stored = {c.topic: c.msgcount for c in _storage_connections(reader)}
+        connections = _storage_connections(reader)
+        stored = {c.topic: c.msgcount for c in connections}
+        stored_types = {c.topic: c.msgtype for c in connections}
     finally:
         reader.close()
     topics = []
@@ -679,6 +723,7 @@ def inspect(bag: Path | str) -> BagInfo:
                 offered_qos=tuple(qos),
             )
         )
+    _check_topics(path, topics, stored_types)
     for topic in topics:
         if topic.name in stored and stored[topic.name] != topic.message_count:
             raise BagError(
@@ -710,3 +755,387 @@ def _storage_connections(reader: Reader) -> list[Connection]:
     for storage in getattr(directory, "storages", []):
         connections.extend(storage.connections)
     return connections
+
+
+def check_topics(bag: Path | str) -> None:
+    """BagError unless metadata.yaml and the MCAP file list the same topics and types."""
+    path = Path(bag)
+    information = _load_metadata(path)
+    reader = _open_reader(path)
+    try:
+        stored = {c.topic: c.msgtype for c in _storage_connections(reader)}
+    finally:
+        reader.close()
+    listed = [
+        TopicInfo(entry["topic_metadata"]["name"], entry["topic_metadata"]["type"], "", 0, "", ())
+        for entry in information["topics_with_message_count"]
+    ]
+    _check_topics(path, listed, stored)
+
+
+def _check_topics(path: Path, topics: Iterable[TopicInfo], stored: Mapping[str, str]) -> None:
+    """metadata.yaml and the MCAP channels must list the same topics with the same types.
+
+    rosbags pairs them by name *and* type: a mismatch would silently hide a topic's data.
+    """
+    listed = {topic.name: topic.msgtype for topic in topics}
+    for name, msgtype in sorted(listed.items()):
+        if name not in stored:
+            raise BagError(
+                f"{path}: corrupt bag: topic {name} ({msgtype}) is listed in {METADATA_FILE} "
+                "but missing from the MCAP file"
+            )
+        if stored[name] != msgtype:
+            raise BagError(
+                f"{path}: corrupt bag: topic {name} has type {msgtype} in {METADATA_FILE} "
+                f"but {stored[name]} in the MCAP file"
+            )
+    unlisted = sorted(set(stored) - set(listed))
+    if unlisted:
+        raise BagError(
+            f"{path}: corrupt bag: the MCAP file holds topic(s) {unlisted} that "
+            f"{METADATA_FILE} does not list"
+        )
+
+
+# --------------------------------------------------------------------------- repair
+
+_OP_HEADER = 0x01
+_OP_FOOTER = 0x02
+_OP_SCHEMA = 0x03
+_OP_CHANNEL = 0x04
+_OP_CHUNK = 0x06
+_OP_METADATA = 0x0C
+_OP_DATA_END = 0x0F
+_RECORD_HEAD = struct.Struct("<BQ")
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+
+
+class _CutError(Exception):
+    """A record that ends beyond the data or is malformed: the readable part ends here."""
+
+
+@dataclass
+class _Cursor:
+    data: bytes | memoryview
+    position: int = 0
+
+    def take(self, size: int) -> bytes | memoryview:
+        end = self.position + size
+        if size < 0 or end > len(self.data):
+            raise _CutError(f"a field of {size} bytes at offset {self.position} passes the end")
+        chunk = self.data[self.position : end]
+        self.position = end
+        return chunk
+
+    def u16(self) -> int:
+        return _U16.unpack(self.take(2))[0]
+
+    def u32(self) -> int:
+        return _U32.unpack(self.take(4))[0]
+
+    def u64(self) -> int:
+        return _U64.unpack(self.take(8))[0]
+
+    def string(self) -> str:
+        try:
+            return bytes(self.take(self.u32())).decode("utf-8")
+        except UnicodeDecodeError as error:
+            raise _CutError(f"a string that is not UTF-8 ({error})") from None
+
+    def string_map(self) -> dict[str, str]:
+        body = _Cursor(self.take(self.u32()))
+        values: dict[str, str] = {}
+        while body.position < len(body.data):
+            key = body.string()
+            values[key] = body.string()
+        return values
+
+
+@dataclass(frozen=True)
+class SalvagedChannel:
+    """One MCAP channel of a salvaged file: topic, type and what the recorder stored with it."""
+
+    channel_id: int
+    topic: str
+    msgtype: str
+    encoding: str
+    definition: str
+    metadata: dict[str, str]
+
+
+@dataclass
+class Salvage:
+    """Everything readable in an MCAP file, in file order, up to its first incomplete record.
+
+    ``messages`` are ``(channel id, log time [ns], data)``; ``readable_bytes`` is where the
+    readable part ends; ``complete`` is True when the data section ended properly.
+    """
+
+    path: Path
+    size_bytes: int
+    channels: dict[int, SalvagedChannel] = field(default_factory=dict)
+    messages: list[tuple[int, int, bytes]] = field(default_factory=list)
+    custom_data: dict[str, str] = field(default_factory=dict)
+    readable_bytes: int = 0
+    complete: bool = False
+    stopped: str = ""
+
+
+def salvage_mcap(path: Path | str) -> Salvage:
+    """Read an MCAP file record by record (chunks checked whole), tolerating a cut tail."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise BagError(f"{path}: cannot read: {error.strerror}") from None
+    if data[: len(MCAP_MAGIC)] != MCAP_MAGIC:
+        raise BagError(f"{path} is not an MCAP file (bad magic {data[: len(MCAP_MAGIC)]!r})")
+    salvage = Salvage(path, len(data), readable_bytes=len(MCAP_MAGIC))
+    schemas: dict[int, tuple[str, str]] = {}
+    view = memoryview(data)
+    position = len(MCAP_MAGIC)
+    try:
+        while position < len(data):
+            if position + _RECORD_HEAD.size > len(data):
+                raise _CutError(f"a record header at offset {position} is cut")
+            opcode, length = _RECORD_HEAD.unpack_from(data, position)
+            start = position + _RECORD_HEAD.size
+            if start + length > len(data):
+                raise _CutError(f"record 0x{opcode:02x} at offset {position} is cut")
+            body = view[start : start + length]
+            if opcode in (_OP_DATA_END, _OP_FOOTER):
+                salvage.complete = True
+                salvage.readable_bytes = len(data)
+                break
+            if opcode == _OP_HEADER and _Cursor(body).string() != "ros2":
+                raise BagError(f"{path}: MCAP profile is not ros2: not a rosbag2 file")
+            if opcode == _OP_CHUNK:
+                records = _chunk_records(body)
+                for inner_opcode, inner in records:  # the chunk is whole: take all of it
+                    _take_record(inner_opcode, inner, schemas, salvage)
+            else:
+                _take_record(opcode, body, schemas, salvage)
+            position = start + length
+            salvage.readable_bytes = position
+    except _CutError as cut:
+        salvage.stopped = str(cut)
+    return salvage
+
+
+def _chunk_records(body: memoryview) -> list[tuple[int, memoryview]]:
+    """The records of one Chunk record body, checked (size, CRC); _CutError if it is damaged."""
+    cursor = _Cursor(body)
+    cursor.u64()  # message start time
+    cursor.u64()  # message end time
+    uncompressed_size = cursor.u64()
+    crc = cursor.u32()
+    compression = cursor.string()
+    records = cursor.take(cursor.u64())
+    if compression == "zstd":
+        try:
+            records = zstandard.ZstdDecompressor().decompress(
+                bytes(records), max_output_size=uncompressed_size
+            )
+        except zstandard.ZstdError as error:
+            raise _CutError(f"a zstd chunk that cannot be decompressed ({error})") from None
+    elif compression:
+        raise _CutError(f"a chunk compressed with {compression!r} (not supported by repair)")
+    if len(records) != uncompressed_size:
+        raise _CutError(f"a chunk of {len(records)} bytes, its header says {uncompressed_size}")
+    if crc and zlib.crc32(records) != crc:
+        raise _CutError("a chunk whose CRC does not match")
+    inner = _Cursor(memoryview(records))
+    found: list[tuple[int, memoryview]] = []
+    while inner.position < len(inner.data):
+        opcode = inner.take(1)[0]
+        found.append((opcode, memoryview(inner.take(inner.u64()))))
+    return found
+
+
+def _take_record(
+    opcode: int, body: memoryview, schemas: dict[int, tuple[str, str]], salvage: Salvage
+) -> None:
+    cursor = _Cursor(body)
+    if opcode == _OP_SCHEMA:
+        schema_id = cursor.u16()
+        name = cursor.string()
+        cursor.string()  # encoding
+        schemas[schema_id] = (name, bytes(cursor.take(cursor.u32())).decode("utf-8", "replace"))
+    elif opcode == _OP_CHANNEL:
+        channel_id = cursor.u16()
+        schema_id = cursor.u16()
+        topic = cursor.string()
+        encoding = cursor.string()
+        metadata = cursor.string_map()
+        msgtype, definition = schemas.get(schema_id, ("", ""))
+        salvage.channels[channel_id] = SalvagedChannel(
+            channel_id, topic, msgtype, encoding, definition, metadata
+        )
+    elif opcode == _OP_MESSAGE:
+        channel_id = cursor.u16()
+        cursor.u32()  # sequence
+        log_time = cursor.u64()
+        cursor.u64()  # publish time
+        salvage.messages.append((channel_id, log_time, bytes(cursor.take(len(body) - 22))))
+    elif opcode == _OP_METADATA and cursor.string() == CUSTOM_DATA_RECORD:
+        salvage.custom_data.update(cursor.string_map())
+
+
+@dataclass(frozen=True)
+class RepairResult:
+    """What :func:`repair` did: nothing (``repaired`` False) or rebuilt the bag."""
+
+    bag: Path
+    repaired: bool
+    message_count: int = 0
+    topic_count: int = 0
+    lost_bytes: int = 0
+    kept: tuple[Path, ...] = ()
+    note: str = ""
+
+
+def repair(bag: Path | str) -> RepairResult:
+    """Rebuild a bag whose recording was cut short (no metadata.yaml, or an MCAP file
+    without footer): every message of the readable part is kept, in file order.
+
+    The original MCAP file (and metadata.yaml, if any) are kept beside the new ones with
+    the suffix ``.orig``; ``custom_data`` gets :data:`REPAIRED_KEY`. A complete bag is left
+    as it is. BagError if ``bag`` is not a bag directory or holds no readable MCAP file.
+    """
+    bag = Path(bag)
+    if not bag.exists():
+        raise BagError(f"{bag}: no such bag directory")
+    if not bag.is_dir():
+        raise BagError(f"{bag} is not a bag: a rosbag2 bag is a directory with an .mcap file")
+    metadata_path = bag / METADATA_FILE
+    try:
+        inspect(bag)
+    except BagError as error:
+        problem = str(error)
+    else:
+        return RepairResult(bag, repaired=False, note="the bag is complete; nothing to repair")
+    source = _repair_source(bag)
+    salvage = salvage_mcap(source)
+    if not metadata_path.is_file():
+        problem = f"{METADATA_FILE} was missing (the recorder did not close the bag)"
+    elif not salvage.complete:
+        problem = "the MCAP file was cut short"
+    custom = dict(salvage.custom_data)
+    custom.update(_old_custom_data(metadata_path))
+    unknown = sorted({channel_id for channel_id, _, _ in salvage.messages} - set(salvage.channels))
+    if unknown:
+        raise BagError(f"{source}: messages on channel(s) {unknown} whose Channel record is lost")
+    lost = salvage.size_bytes - salvage.readable_bytes
+    kept_name = (
+        source.name if source.name.endswith(ORIGINAL_SUFFIX) else (source.name + ORIGINAL_SUFFIX)
+    )
+    note = (
+        f"truncated recording, rebuilt by bag repair on {datetime.date.today().isoformat()}: "
+        f"{problem}. "
+        f"Recovered {len(salvage.messages)} messages from {salvage.readable_bytes} of "
+        f"{salvage.size_bytes} bytes of {kept_name.removesuffix(ORIGINAL_SUFFIX)} "
+        f"(kept as {kept_name}); "
+        + (f"the last {lost} bytes were incomplete and are lost" if lost else "nothing was cut")
+    )
+    custom[REPAIRED_KEY] = note
+    staging = Path(tempfile.mkdtemp(prefix=f".{bag.name}.repair-", dir=bag.parent))
+    try:
+        rebuilt = staging / bag.name
+        writer = BagWriter(
+            rebuilt, custom_data=custom, ros_distro=_old_ros_distro(metadata_path) or None
+        )
+        with writer:
+            ids = {}
+            for channel in salvage.channels.values():
+                ids[channel.channel_id] = writer.add_topic(_spec(channel, source))
+            records = [(ids[c], stamp, data) for c, stamp, data in salvage.messages]
+            writer.write_many(records)
+        kept = [_keep(source)]
+        if metadata_path.is_file():
+            kept.append(_keep(metadata_path))
+        for name in (f"{bag.name}.mcap", METADATA_FILE):
+            (rebuilt / name).replace(bag / name)
+    except OSError as error:
+        raise BagError(f"{bag}: cannot write the repaired bag: {error}") from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return RepairResult(
+        bag,
+        repaired=True,
+        message_count=len(salvage.messages),
+        topic_count=len(salvage.channels),
+        lost_bytes=lost,
+        kept=tuple(kept),
+        note=note,
+    )
+
+
+def _repair_source(bag: Path) -> Path:
+    """The MCAP file to salvage: an earlier repair's ``.orig`` first, else the one .mcap."""
+    for pattern in (f"*.mcap{ORIGINAL_SUFFIX}", "*.mcap"):
+        found = sorted(bag.glob(pattern))
+        if len(found) > 1:
+            raise BagError(f"{bag}: several {pattern} files {found}; repair handles one")
+        if found:
+            return found[0]
+    raise BagError(f"{bag} is not a bag: no .mcap file to repair")
+
+
+def _keep(path: Path) -> Path:
+    """Rename ``path`` to ``path.orig`` (unless it is that already); returns the kept path."""
+    if path.name.endswith(ORIGINAL_SUFFIX):
+        return path
+    kept = path.with_name(path.name + ORIGINAL_SUFFIX)
+    if kept.exists():
+        raise BagError(f"{kept} exists already: it would be overwritten by the repair")
+    path.rename(kept)
+    return kept
+
+
+def _old_metadata(path: Path) -> dict:
+    """What is still readable of a (possibly stale) metadata.yaml; {} if nothing."""
+    for candidate in (path, path.with_name(path.name + ORIGINAL_SUFFIX)):
+        try:
+            document = yaml.safe_load(candidate.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, yaml.YAMLError):
+            continue
+        if isinstance(document, dict) and isinstance(
+            document.get("rosbag2_bagfile_information"), dict
+        ):
+            return document["rosbag2_bagfile_information"]
+    return {}
+
+
+def _old_custom_data(path: Path) -> dict[str, str]:
+    custom = _old_metadata(path).get("custom_data")
+    if not isinstance(custom, dict):
+        return {}
+    return {str(k): str(v) for k, v in custom.items() if str(k) != REPAIRED_KEY}
+
+
+def _old_ros_distro(path: Path) -> str:
+    return str(_old_metadata(path).get("ros_distro") or "")
+
+
+def _spec(channel: SalvagedChannel, source: Path) -> TopicSpec:
+    """The recorded topic of a salvaged channel (offered QoS and type hash as stored)."""
+    if not channel.msgtype:
+        raise BagError(
+            f"{source}: channel {channel.channel_id} ({channel.topic}) has no schema: its "
+            "message type is unknown"
+        )
+    try:
+        offered = tuple(parse_qos(channel.metadata.get("offered_qos_profiles", "")))
+    except ReaderError:
+        offered = ()
+    return TopicSpec(
+        name=channel.topic,
+        msgtype=channel.msgtype,
+        offered_qos=offered,
+        type_hash=channel.metadata.get("topic_type_hash", ""),
+        serialization_format=channel.encoding or SERIALIZATION_FORMAT,
+        definition=channel.definition,
+    )

@@ -23,7 +23,9 @@ EXECUTORS: dict[str, Callable[[], Executor]] = {
     "events": EventsExecutor,
     "single": SingleThreadedExecutor,
 }
-ACK_DEADLINE_S = 2.0
+# A lost sample is resent only after the reader NACKs a heartbeat, and Fast DDS sends
+# those every 3 s by default: 2 s left a recorder without the last ~80 steps (measured).
+ACK_DEADLINE_S = 10.0
 
 
 def make_executor() -> Executor:

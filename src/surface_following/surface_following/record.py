@@ -12,8 +12,10 @@ use_sim_time:=true`` the node's ROS clock, i.e. the latest ``/clock`` when the m
 taken (as Jazzy's ``ros2 bag record --use-sim-time``). The header stamps inside the
 messages are stored untouched. Callbacks only append ``(topic, stamp, bytes)``; every
 ``--flush-interval`` s (steady clock) the recorder writes them, ends the MCAP chunk and
-flushes the file, so a SIGKILL loses at most about that last interval. SIGINT/SIGTERM take
-what the subscriptions still hold, close the bag and exit 0. Gaps in the publishers'
+flushes the file, so a SIGKILL loses at most about that last interval (the ``custom_data``
+is written into the MCAP file when the bag is opened, so it survives too; ``bag repair``
+rebuilds the killed bag). SIGINT/SIGTERM take what the subscriptions still hold, close the
+bag and exit 0. Gaps in the publishers'
 sequence numbers (messages that never reached the recorder) are logged and stored as
 ``surface_following.lost_messages`` in ``custom_data``.
 

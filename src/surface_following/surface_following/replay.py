@@ -31,7 +31,9 @@ messages are delivered before it exits.
 that many subscriptions matched the replay's publisher of ``TOPIC``.
 
 Exit codes: 0 done, 1 timed out waiting (subscribers, the followed topic), 2 bad input (not
-a bag, unknown topic, malformed ``--remap``), 130 interrupted.
+a bag, a truncated bag — ``bag repair`` rebuilds it —, ``metadata.yaml`` disagreeing with
+the MCAP file, a message type that is not installed, unknown topic, malformed
+``--remap``), 130 interrupted. Errors are one ``replay: error:`` line.
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 from rosgraph_msgs.msg import Clock
 
-from surface_following import inspect_tools
+from surface_following import bagio, inspect_tools
 from surface_following.inspect_tools import InspectError, MessageTypeError
 
 CLOCK_TOPIC = "/clock"
@@ -134,7 +136,15 @@ def open_bag(path: Path) -> tuple[Reader, dict[str, BagTopic]]:
     if not path.exists():
         raise ReplayError(f"bag {path} does not exist")
     if path.is_dir() and not (path / "metadata.yaml").is_file():
-        raise ReplayError(f"{path} is not a rosbag2 bag: it has no metadata.yaml")
+        hint = ""
+        if any(path.glob("*.mcap")):
+            hint = f" (a killed recording? `bag repair {path}` rebuilds it)"
+        raise ReplayError(f"{path} is not a rosbag2 bag: it has no metadata.yaml{hint}")
+    if path.is_dir():  # truncated, metadata.yaml disagreeing with the MCAP file
+        try:
+            bagio.inspect(path)
+        except bagio.BagError as error:
+            raise ReplayError(f"bag {error}") from None
     try:
         reader = Reader(path)
         reader.open()
@@ -554,8 +564,11 @@ def main(args: list[str] | None = None) -> int:
     try:
         reader, topics = open_bag(options.bag)
         plan = make_plan(options, topics)
-        for topic in plan.topics:
-            inspect_tools.message_class(topic.type_name)  # fail before any ROS setup
+        for topic in plan.topics:  # fail before any ROS setup
+            try:
+                inspect_tools.message_class(topic.type_name)
+            except MessageTypeError as error:
+                raise ReplayError(f"bag {options.bag}: topic {topic.name}: {error}") from None
     except (ReplayError, MessageTypeError) as error:
         if reader is not None:
             reader.close()
@@ -588,6 +601,9 @@ def main(args: list[str] | None = None) -> int:
     except (ReplayError, InspectError) as error:
         print(f"replay: error: {error}", file=sys.stderr)
         return error.code if isinstance(error, ReplayError) else EXIT_INPUT
+    except ReaderError as error:  # a damaged chunk found while playing
+        print(f"replay: error: bag {plan.bag}: unreadable data: {error}", file=sys.stderr)
+        return EXIT_INPUT
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_INTERRUPTED
     finally:

@@ -7,6 +7,10 @@ into ``<dir>/report/`` (default): Figs. 4–7 of the paper, a phase timeline, ``
 each transition, raw vs filtered F/T around the first impact, ``metrics.csv``,
 ``metrics.json`` and ``report.md`` with the paper's claims checked on the numbers.
 Nothing is taken from memory of a run: the bags are the only input.
+
+A truncated bag (no ``metadata.yaml``, an MCAP file without footer, a bag rebuilt by
+``bag repair``) or an incomplete run is refused unless ``--accept-truncated``. Any bag or
+run that cannot be loaded gives one ``report: error:`` line naming it and exit code 1.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from surface_following.runs import NS_PER_S, RunData, RunDataError, load_run
+from surface_following.runs import NS_PER_S, RunData, RunDataError, TruncatedBagError, load_run
 from surface_following_core import metrics as core
 from surface_following_core.control import lyapunov
 from surface_following_core.errors import SurfaceFollowingError
@@ -58,7 +62,12 @@ PAPER_CASES = (
     ("Direct switch, ζ = 5 mm", 5.0, "direct"),
     ("Transition control, ζ = 5 mm", 5.0, "transition"),
 )
-PHASE_COLOURS = {"FREE": "#dddddd", "TRANSITION": "#f5a623", "CONSTRAINED": "#4a90d9"}
+PHASE_COLOURS = {
+    "FREE": "#dddddd",
+    "TRANSITION": "#f5a623",
+    "CONSTRAINED": "#4a90d9",
+    "SAFE_STOP": "#d0021b",
+}
 
 # Columns of metrics.csv, in order (metrics.json has these and the per-cycle lists).
 SCALAR_METRICS = (
@@ -1121,11 +1130,16 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument(
         "--accept-truncated",
         action="store_true",
-        help="report on truncated bags too (by default they are refused)",
+        help="also report on truncated bags (killed recordings, cut MCAP files, bags rebuilt "
+        "by `bag repair`) and incomplete runs; by default they are refused. Their gaps "
+        "are bridged and report.md names them",
     )
     options = parser.parse_args(sys.argv[1:] if args is None else args)
     try:
         result = make_report(options.path, options.out, accept_truncated=options.accept_truncated)
+    except TruncatedBagError as error:
+        print(f"report: error: {error} (--accept-truncated reports on it anyway)", file=sys.stderr)
+        return 1
     except (RunDataError, ReportError, SurfaceFollowingError) as error:
         print(f"report: error: {error}", file=sys.stderr)
         return 1

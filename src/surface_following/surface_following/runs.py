@@ -41,9 +41,13 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
+from surface_following import bagio
+from surface_following.bagio import REPAIRED_KEY
 from surface_following.topic_names import (
+    ARM_SAFETY,
     BETA_HAT,
     CLOCK,
     DESIRED_TIP,
@@ -90,9 +94,10 @@ TOPIC_TYPES: dict[str, str] = {
     NORMAL: "geometry_msgs/msg/Vector3Stamped",
     TRUE_CONTACT: "geometry_msgs/msg/WrenchStamped",
     TRUE_TIP: "geometry_msgs/msg/PointStamped",
+    ARM_SAFETY: "diagnostic_msgs/msg/DiagnosticArray",
 }
 # Topics a run must have; the others are loaded when present.
-OPTIONAL_TOPICS = frozenset({CLOCK, PHASE, FT_TEMPERATURE, FT_WRENCH_SERVO})
+OPTIONAL_TOPICS = frozenset({CLOCK, PHASE, FT_TEMPERATURE, FT_WRENCH_SERVO, ARM_SAFETY})
 REQUIRED_TOPICS = tuple(topic for topic in TOPIC_TYPES if topic not in OPTIONAL_TOPICS)
 REQUIRED_PARAMS = ("zeta_mm", "mode", "wall_d_m", "wall_alpha_deg", "desired_force_n")
 _CYCLE_KEYS = (
@@ -199,7 +204,7 @@ class StatusSeries:
     """``/phase_supervisor/status``: the supervisor's answer of every servo step."""
 
     stamp_ns: np.ndarray
-    phase: np.ndarray  # (N,) str: FREE / TRANSITION / CONSTRAINED
+    phase: np.ndarray  # (N,) str: FREE / TRANSITION / CONSTRAINED / SAFE_STOP
     reason: np.ndarray  # (N,) str
     wall_shift_m: np.ndarray  # estimated wall shift along n [m]
     impact_stamp_ns: np.ndarray  # int64, -1 = no impact yet
@@ -520,7 +525,10 @@ def _read_raw(bag_dir: Path, accept_truncated: bool) -> _RawBag:
         raise BagReadError(f"{bag_dir}: storage file(s) missing: {missing}")
     reason = None
     if metadata is None:
-        reason = "metadata.yaml is missing (the recorder did not close the bag)"
+        reason = (
+            "metadata.yaml is missing (the recorder did not close the bag; "
+            f"`bag repair {bag_dir}` rebuilds it)"
+        )
     elif not all(_has_footer(path) for path in files):
         reason = "the MCAP file ends without its footer (cut short)"
     if reason is not None:
@@ -534,7 +542,16 @@ def _read_raw(bag_dir: Path, accept_truncated: bool) -> _RawBag:
             for topic, items in file_messages.items():
                 messages.setdefault(topic, []).extend(items)
         return _RawBag(metadata, types, messages, reason)
+    custom = metadata.get("custom_data")
+    if isinstance(custom, dict) and REPAIRED_KEY in custom:
+        reason = f"repaired by `bag repair` ({custom[REPAIRED_KEY]})"
+        if not accept_truncated:
+            raise TruncatedBagError(f"{bag_dir}: truncated bag: {reason}")
     types, messages = _read_complete(bag_dir)
+    try:
+        bagio.check_topics(bag_dir)  # metadata.yaml and the MCAP file list the same types
+    except bagio.BagError as error:
+        raise BagReadError(str(error)) from None
     counts = {
         entry["topic_metadata"]["name"]: int(entry["message_count"])
         for entry in metadata.get("topics_with_message_count") or []
@@ -676,7 +693,7 @@ class _Decoder:
         expected = TOPIC_TYPES[topic]
         try:
             return self.typestore.deserialize_cdr(data, expected)
-        except (ValueError, IndexError, struct.error, UnicodeDecodeError) as error:
+        except (ValueError, IndexError, struct.error, UnicodeDecodeError, SerdeError) as error:
             raise BagReadError(
                 f"{self.bag_dir}: message {index} of {topic} is not a valid {expected}: {error}"
             ) from None
@@ -852,7 +869,7 @@ class _Decoder:
                     f"{error}"
                 ) from None
         phases = np.array([row[0] for row in rows], dtype=str)
-        unknown = sorted(set(phases.tolist()) - {"FREE", "TRANSITION", "CONSTRAINED"})
+        unknown = sorted(set(phases.tolist()) - {"FREE", "TRANSITION", "CONSTRAINED", "SAFE_STOP"})
         if unknown:
             raise BagReadError(f"{self.bag_dir}: {SUPERVISOR_STATUS} has unknown phases {unknown}")
         return StatusSeries(

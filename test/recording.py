@@ -1,0 +1,249 @@
+"""Run the real graph through `bringup` while `record` writes a bag (and a probe listens).
+
+The recorder runs as its own process (``python -m surface_following.record --all``); the
+probe is graph_probe's capture, in the test process. `bringup` waits for both (one
+``--wait-subscriber`` per subscriber and topic) before it starts the run, so neither misses
+a message. A killed recording is read back with the `mcap` library only (complete chunks;
+no summary, no footer, no metadata.yaml).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import rclpy
+import yaml
+from graph_probe import LATCHED_TOPICS, TOPIC_TYPES, Capture
+from mcap.exceptions import McapError
+from mcap.records import Channel, Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+
+from surface_following import description, inprocess, settings, topics
+from surface_following.bringup import EXPECTED_MATCHES, executable, parse_override
+from surface_following_core.trajectory import CdabcTrajectory
+
+# One short CDABC cycle (≈ 2.2 s simulated).
+SHORT_RUN = [
+    "cycles:=1",
+    "rest_s:=0.1",
+    "cd_duration_s:=0.4",
+    "da_duration_s:=0.4",
+    "a_dwell_s:=0.2",
+    "ab_duration_s:=0.6",
+    "bc_duration_s:=0.4",
+    "tail_s:=0.1",
+]
+PROBE_DEPTH = 20_000
+RUN_TIMEOUT_S = 600.0  # the short run takes 20-60 s of wall time on the 2-core machine
+STREAMED_TOPICS = [topic for topic in TOPIC_TYPES if topic not in LATCHED_TOPICS]
+
+
+def servo_steps(overrides: Sequence[str]) -> int:
+    """Number of servo steps arm_sim runs for these overrides (steps 0 … last)."""
+    values = run_values(overrides)
+    trajectory = CdabcTrajectory(
+        settings.trajectory_config(values), description.arm(), settings.nominal_wall(values)
+    )
+    period_ns = settings.timing(values).servo_period_ns
+    return round((trajectory.duration_s + values["tail_s"]) * 1e9) // period_ns + 1
+
+
+def run_values(overrides: Sequence[str]) -> dict:
+    """Every node's parameter values of a bringup run with these ``key:=value`` overrides."""
+    return inprocess.values_from_params_file(
+        inprocess.default_params_file(), dict(parse_override(text) for text in overrides)
+    )
+
+
+def start_recorder(bag: Path, log_path: Path, extra: Sequence[str] = ()) -> subprocess.Popen:
+    """``record --all -o bag`` as a separate process, its output in ``log_path``."""
+    command = [sys.executable, "-m", "surface_following.record", "--all", "-o", str(bag), *extra]
+    log = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - the child owns it
+    try:
+        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+    finally:
+        log.close()
+
+
+def stop_recorder(process: subprocess.Popen, sig: int = signal.SIGINT) -> int:
+    """Signal the recorder and wait until it closed the bag; returns its exit code."""
+    process.send_signal(sig)
+    return process.wait(timeout=120.0)
+
+
+def probe_qos(topic: str) -> QoSProfile:
+    """The graph's QoS for ``topic``, with a reader deep enough to hold a whole short run
+    (a probe that falls behind must not lose the oldest messages)."""
+    qos = topics.GRAPH[topic][1]
+    return QoSProfile(
+        history=qos.history,
+        depth=PROBE_DEPTH,
+        reliability=qos.reliability,
+        durability=qos.durability,
+    )
+
+
+def sim_time_nodes() -> int:
+    """Graph nodes that run on sim time, each with a /clock subscription (config/paper.yaml)."""
+    document = yaml.safe_load(inprocess.default_params_file().read_text()) or {}
+
+    def sim_time(section: str) -> bool | None:
+        return ((document.get(section) or {}).get("ros__parameters") or {}).get("use_sim_time")
+
+    shared = bool(sim_time("/**"))
+    return sum(
+        1
+        for node in settings.NODE_NAMES
+        if (sim_time(node) if sim_time(node) is not None else shared)
+    )
+
+
+def bringup_command(overrides: Sequence[str], subscribers_per_topic: int) -> list[str]:
+    """bringup waiting for ``subscribers_per_topic`` extra subscribers on every streamed topic.
+
+    bringup's own table expects no /clock subscriber, but the sim-time nodes have one each,
+    so waiting for "N more" would be satisfied by them: /clock gets its waits topped up.
+    """
+    command = [str(executable("bringup")), "--domain-id", os.environ["ROS_DOMAIN_ID"]]
+    for override in overrides:
+        command += ["-p", override]
+    for topic in STREAMED_TOPICS:
+        waits = subscribers_per_topic
+        if topic == topics.CLOCK:
+            counted = EXPECTED_MATCHES.get(topics.CLOCK, (1, 0))[1]
+            waits = max(waits, sim_time_nodes() + subscribers_per_topic - counted)
+        command += ["--wait-subscriber", topic] * waits
+    return command
+
+
+def run_bringup(command: Sequence[str], timeout_s: float = RUN_TIMEOUT_S) -> tuple[int, str]:
+    """Run bringup to the end; after ``timeout_s`` SIGINT it (it then stops its nodes)."""
+    bringup = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        output, _ = bringup.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        bringup.send_signal(signal.SIGINT)
+        output, _ = bringup.communicate(timeout=120.0)
+        output += f"\n(test: bringup did not finish in {timeout_s} s: the lockstep stalled)"
+    return bringup.returncode, output
+
+
+@dataclass
+class RecordedRun:
+    """A graph run recorded to ``bag`` while the probe captured the same topics."""
+
+    bag: Path
+    capture: Capture
+    steps: int
+    bringup_returncode: int = 0
+    bringup_output: str = ""
+    recorder_returncode: int | None = None
+    recorder_log: str = ""
+
+
+def record_graph(bag: Path, overrides: Sequence[str], extra: Sequence[str] = ()) -> RecordedRun:
+    """Run the graph once: recorder process + in-process probe, then SIGINT the recorder."""
+    run = RecordedRun(bag, Capture(payloads={t: [] for t in TOPIC_TYPES}), servo_steps(overrides))
+    log_path = bag.parent / f"{bag.name}.record.log"
+    recorder = start_recorder(bag, log_path, extra)
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[])
+    node = rclpy.create_node("record_probe", context=context, start_parameter_services=False)
+    for topic, message_type in TOPIC_TYPES.items():
+        append = run.capture.payloads[topic].append
+        node.create_subscription(message_type, topic, append, probe_qos(topic), raw=True)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    try:
+        run.bringup_returncode, run.bringup_output = run_bringup(bringup_command(overrides, 2))
+        # the probe takes what its readers still hold
+        counts = None
+        deadline = time.monotonic() + 300.0
+        while time.monotonic() < deadline:
+            now = [len(payloads) for payloads in run.capture.payloads.values()]
+            if now == counts and len(run.capture.payloads[topics.JOINT_COMMANDS]) >= run.steps:
+                break
+            counts = now
+            stop.wait(0.5)
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        if recorder.poll() is None:
+            run.recorder_returncode = stop_recorder(recorder)
+        else:
+            run.recorder_returncode = recorder.returncode
+        run.recorder_log = log_path.read_text(errors="replace")
+    return run
+
+
+@dataclass
+class Salvage:
+    """What the complete chunks of an unfinished MCAP file hold."""
+
+    messages: list[tuple[str, int, bytes]] = field(default_factory=list)  # topic, log time, data
+    complete_chunks: int = 0
+    stopped_at: str = ""
+
+    def topic(self, name: str) -> list[tuple[int, bytes]]:
+        return [(stamp, data) for topic, stamp, data in self.messages if topic == name]
+
+
+def salvage_mcap(path: Path) -> Salvage:
+    """Messages of every complete chunk of ``path`` (read with the `mcap` library only)."""
+    salvage = Salvage()
+    channels: dict[int, str] = {}
+    reader = StreamReader(io.BytesIO(path.read_bytes()), emit_chunks=True, skip_magic=False)
+    try:
+        for record in reader.records:
+            if isinstance(record, Chunk):
+                if len(record.data) != record.uncompressed_size:
+                    salvage.stopped_at = "partial chunk"
+                    break
+                for inner in breakup_chunk(record):
+                    if isinstance(inner, Channel):
+                        channels[inner.id] = inner.topic
+                    elif isinstance(inner, Message):
+                        salvage.messages.append(
+                            (channels[inner.channel_id], inner.log_time, inner.data)
+                        )
+                salvage.complete_chunks += 1
+            elif isinstance(record, Channel):
+                channels[record.id] = record.topic
+    except (McapError, struct.error) as error:  # the file ends inside a record
+        salvage.stopped_at = type(error).__name__
+    return salvage
+
+
+def wait_until(condition, timeout_s: float, poll_s: float = 0.2) -> bool:
+    """Poll ``condition()`` until it holds or ``timeout_s`` passed; returns whether it held."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(poll_s)
+    return condition()
