@@ -31,7 +31,7 @@ from std_srvs.srv import Trigger
 from surface_following import conversions, dds_profile, settings, topics
 from surface_following.isolation import claim_domain_id
 from surface_following.parameters import ParameterError, ParameterSpec
-from surface_following.procstats import ProcHistory
+from surface_following.procstats import ProcHistory, mapped_shm, remove_unmapped
 
 PACKAGE = "surface_following"
 NODES = settings.NODE_NAMES
@@ -184,13 +184,17 @@ def run_graph(
     progress: Callable[[int], None] | None = None,
     settle_s: float = 0.5,
     watched: Sequence[Child] = (),
+    shm_seen: set[str] | None = None,
 ) -> GraphRun:
     """Form the graph, start the scenario, wait until arm_sim finishes; stop everything.
 
     ``progress(sim_time_ns)`` is called about every 50 ms while the run goes on. After the
     discovery counts are complete the graph gets ``settle_s`` for every pair to match.
     ``watched`` processes (a recorder) are not stopped here, but their death fails the run
-    like a node's. Any death is noticed within about 50 ms.
+    like a node's. Any death is noticed within about 50 ms. When the nodes have stopped,
+    the ``/dev/shm`` files they mapped and no live process maps any more are removed;
+    their names are added to ``shm_seen`` (the caller removes a watched process's after
+    stopping it, with ``procstats.remove_unmapped``).
     """
     expected = {**EXPECTED_MATCHES, **(expected or {})}
     extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
@@ -213,6 +217,8 @@ def run_graph(
                 raise failure(dead)
             if time.monotonic() > deadline:
                 raise BringupError(f"graph did not match in {match_timeout_s} s: {missing}")
+            for history in histories:
+                history.shm |= mapped_shm(history.pid)
             rclpy.spin_once(node, timeout_sec=0.05)
         time.sleep(settle_s)
         client = node.create_client(Trigger, topics.START_SERVICE)
@@ -246,9 +252,14 @@ def run_graph(
             processes=tuple(h.summary(wall_s) for h in histories),
         )
     finally:
+        own = mapped_shm(os.getpid())
         node.destroy_node()
         rclpy.try_shutdown()
         stop(children)
+        seen = own.union(*(h.shm for h in histories))
+        remove_unmapped(seen)
+        if shm_seen is not None:
+            shm_seen |= seen
 
 
 def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:

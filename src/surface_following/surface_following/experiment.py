@@ -33,6 +33,7 @@ from surface_following.bringup import (
 from surface_following.inprocess import values_from_params_file
 from surface_following.isolation import claim_domain_id
 from surface_following.parameters import ParameterError
+from surface_following.procstats import remove_unmapped
 
 MODES = ("direct", "transition")
 RECORDED = tuple(topics.GRAPH)
@@ -120,6 +121,7 @@ def run_one(
         line = f"{announce}  sim {end_s[0]:6.2f} s  real-time factor {end_s[0] / wall:4.2f}"
         print(f"\r{line}" if interactive else line, end="" if interactive else "\n", flush=True)
 
+    shm_seen: set[str] = set()
     try:
         graph = run_graph(
             [params_file, override_file],
@@ -127,12 +129,14 @@ def run_one(
             expected=extra_subscribers(RECORDED),
             progress=progress,
             watched=[Child("record", recorder, log_dir / "record.log", recorder_log)],
+            shm_seen=shm_seen,
         )
     except BringupError as error:
         raise ExperimentError(f"run {run.name}: {error}") from error
     finally:
         code = stop_recorder(recorder)
         recorder_log.close()
+        remove_unmapped(shm_seen)  # the recorder's, now that it has stopped
     print()
     if code != 0:
         raise ExperimentError(f"run {run.name}: the recorder exited with code {code}")

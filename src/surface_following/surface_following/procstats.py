@@ -1,7 +1,10 @@
-"""CPU time and memory of a running process, read from ``/proc`` (Linux, ROS-free).
+"""CPU time, memory and shared-memory files of a running process, from ``/proc`` (Linux).
 
 ``bringup`` samples every child while the graph runs, so that the numbers survive the
-child's exit (``Popen.poll`` reaps it, and with it the kernel's rusage).
+child's exit (``Popen.poll`` reaps it, and with it the kernel's rusage). It also notes the
+``/dev/shm`` files each child maps (Fast DDS's shared-memory transport) and removes those
+that no process maps any more once the run is over: Fast DDS keeps its port segments after
+a clean exit and leaves everything behind after a SIGKILL. ROS-free.
 """
 
 from __future__ import annotations
@@ -11,7 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
-PAGE_BYTES = os.sysconf("SC_PAGE_SIZE")
+SHM = Path("/dev/shm")
+FAST_DDS_PREFIXES = ("fastrtps_", "sem.fastrtps_")  # the only files remove_unmapped touches
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,49 @@ def read(pid: int) -> ProcSample | None:
     return ProcSample(cpu_s, kib.get("VmRSS", 0) * 1024, kib.get("VmHWM", 0) * 1024)
 
 
+def mapped_shm(pid: int) -> set[str]:
+    """Names of the ``/dev/shm`` files the process maps (empty if it has gone)."""
+    try:
+        maps = Path(f"/proc/{pid}/maps").read_text()
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        return set()
+    names = set()
+    for line in maps.splitlines():
+        _, found, rest = line.partition(" /dev/shm/")
+        if found:
+            names.add(rest.split(" (deleted)")[0].strip())
+    return names
+
+
+def shm_in_use() -> set[str]:
+    """``/dev/shm`` files mapped by any live process."""
+    in_use: set[str] = set()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            in_use |= mapped_shm(int(entry.name))
+    return in_use
+
+
+def remove_unmapped(names: set[str]) -> list[str]:
+    """Delete the named Fast DDS ``/dev/shm`` files that no live process maps; return the
+    deleted (other files, e.g. LTTng's, are never touched)."""
+    candidates = {
+        name
+        for name in names
+        if name.startswith(FAST_DDS_PREFIXES) and "/" not in name and (SHM / name).exists()
+    }
+    if not candidates:
+        return []
+    removed = []
+    for name in sorted(candidates - shm_in_use()):
+        try:
+            (SHM / name).unlink()
+        except FileNotFoundError:
+            continue
+        removed.append(name)
+    return removed
+
+
 @dataclass
 class ProcHistory:
     """Samples of one process over a run (the first and the latest are kept, plus RSS
@@ -52,6 +99,7 @@ class ProcHistory:
     last: ProcSample | None = None
     rss_series: list[tuple[float, int]] = field(default_factory=list)
     rss_every_s: float = 1.0
+    shm: set[str] = field(default_factory=set)
 
     def sample(self, now_s: float) -> None:
         reading = read(self.pid)
@@ -62,6 +110,7 @@ class ProcHistory:
         self.last = reading
         if not self.rss_series or now_s - self.rss_series[-1][0] >= self.rss_every_s:
             self.rss_series.append((now_s, reading.rss_bytes))
+            self.shm |= mapped_shm(self.pid)
 
     def summary(self, wall_s: float) -> dict:
         """CPU seconds between the first and the latest sample and their share of one core
