@@ -23,8 +23,9 @@ EXECUTORS: dict[str, Callable[[], Executor]] = {
     "events": EventsExecutor,
     "single": SingleThreadedExecutor,
 }
-# A lost sample is resent only after the reader NACKs a heartbeat, and Fast DDS sends
-# those every 3 s by default: 2 s left a recorder without the last ~80 steps (measured).
+# Readers acknowledge (and NACK a lost sample) when the writer's heartbeat asks: every
+# 0.1 s with config/fastdds.xml, every 3 s with Fast DDS's defaults (a user's own profile),
+# when 2 s left a recorder without the last ~80 steps (measured). An upper bound only.
 ACK_DEADLINE_S = 10.0
 
 

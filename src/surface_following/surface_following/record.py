@@ -64,6 +64,7 @@ from rosbags.interfaces import (
 )
 
 import surface_following
+from surface_following import dds_profile
 from surface_following.bagio import BagError, BagWriter, TopicSpec
 
 EXIT_ERROR = 1
@@ -487,6 +488,7 @@ def main(args: list[str] | None = None) -> int:
     def request_stop(signum: int, _frame: object) -> None:
         stop["requested"] = True
 
+    dds_profile.apply_default()
     rclpy.init(args=["record", *argv], signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)

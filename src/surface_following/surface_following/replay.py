@@ -66,7 +66,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 from rosgraph_msgs.msg import Clock
 
-from surface_following import bagio, inspect_tools
+from surface_following import bagio, dds_profile, inspect_tools
 from surface_following.inspect_tools import InspectError, MessageTypeError
 
 CLOCK_TOPIC = "/clock"
@@ -574,6 +574,7 @@ def main(args: list[str] | None = None) -> int:
             reader.close()
         print(f"replay: error: {error}", file=sys.stderr)
         return error.code if isinstance(error, ReplayError) else EXIT_INPUT
+    dds_profile.apply_default()
     rclpy.init(args=[])
     node: ReplayNode | None = None
     try:
