@@ -192,7 +192,7 @@ def targets(section: dict) -> list[dict]:
     unrecorded = [r for r in rows if not r["recorder"]]
     first = unrecorded[0]
     peak = max(p["peak_rss_mb"] or 0.0 for r in rows for p in r["processes"])
-    per_cycle = [r["wall_s"] / r["cycles"] for r in unrecorded]
+    per_step = [r["wall_s"] / r["steps"] for r in unrecorded]
     checks = [
         ("real-time factor with recorder", recorded["real_time_factor"], 1.0, ">="),
         (
@@ -202,7 +202,7 @@ def targets(section: dict) -> list[dict]:
             ">=",
         ),
         ("peak RSS of any node [MB]", peak, 150.0, "<="),
-        ("wall per cycle, longest / shortest run", max(per_cycle) / min(per_cycle), 1.2, "<="),
+        ("wall per step, slowest / fastest run", max(per_step) / min(per_step), 1.2, "<="),
     ]
     result = []
     for name, value, bound, sense in checks:

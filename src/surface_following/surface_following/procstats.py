@@ -42,7 +42,9 @@ def read(pid: int) -> ProcSample | None:
         key, _, value = line.partition(":")
         if key in ("VmRSS", "VmHWM"):
             kib[key] = int(value.split()[0])
-    return ProcSample(cpu_s, kib.get("VmRSS", 0) * 1024, kib.get("VmHWM", 0) * 1024)
+    if "VmHWM" not in kib:  # a zombie (exited, not yet reaped): its memory is gone
+        return None
+    return ProcSample(cpu_s, kib["VmRSS"] * 1024, kib["VmHWM"] * 1024)
 
 
 def mapped_shm(pid: int) -> set[str]:
