@@ -145,6 +145,7 @@ def graph_section(cycles_list: list[int], ceiling_steps: int, work_dir: Path) ->
     )
     section["ceilings"]["transport_events_recorder"] = ceiling
     print(f"transport ceiling (events, recorder): {ceiling['cycles_per_s']:,.0f} cycles/s")
+    section["levers"] = lever_section(ceiling_steps, domain, ceiling)
     inproc = bench_graph.inprocess_rate(cycles=1)
     section["ceilings"]["inprocess"] = inproc
     print(f"in-process ceiling: {inproc['steps_per_s']:,.0f} steps/s")
@@ -165,6 +166,41 @@ def graph_section(cycles_list: list[int], ceiling_steps: int, work_dir: Path) ->
     print("single-threaded executor:", end=" ")
     print_graph_row(single)
     return section
+
+
+def lever_row(ceiling: dict) -> dict:
+    """The numbers of one transport-ceiling run that compare levers."""
+    return {
+        "levers": ceiling["levers"],
+        "recorder": ceiling["recorder"],
+        "messages_per_step": ceiling["messages_per_step"],
+        "cycles_per_s": ceiling["cycles_per_s"],
+        "cpu_ms_per_cycle": sum(ceiling["cpu_ms_per_cycle_steady"].values()),
+    }
+
+
+def lever_section(ceiling_steps: int, domain: int, baseline: dict) -> list[dict]:
+    """The transport ceiling with the recorder for each lever alone and all together.
+
+    ``baseline`` is the run with the graph's own traffic; all levers together are also
+    run without the recorder. CPU per cycle counts the four workers, not the recorder.
+    """
+    from surface_following import transport_bench
+
+    lever_sets = [[name] for name in transport_bench.LEVERS] + [list(transport_bench.LEVERS)]
+    rows = [lever_row(baseline)]
+    runs = [(levers, True) for levers in lever_sets] + [(lever_sets[-1], False)]
+    for levers, recorder in runs:
+        ceiling = transport_bench.run_ceiling(
+            ceiling_steps, executor="events", recorder=recorder, domain_id=domain, levers=levers
+        )
+        rows.append(lever_row(ceiling))
+    print(f"\n{'transport ceiling, events executor':<68} {'msg/step':>8} {'cycles/s':>9}")
+    for row in rows:
+        name = " + ".join(row["levers"]) or "graph traffic"
+        name += ", recorder" if row["recorder"] else ", no recorder"
+        print(f"{name:<68} {row['messages_per_step']:>8.2f} {row['cycles_per_s']:>9,.0f}")
+    return rows
 
 
 def print_graph_row(row: dict) -> None:

@@ -57,11 +57,17 @@ def wait_for_acks(node: Node, deadline_s: float = ACK_DEADLINE_S) -> list[str]:
     return late
 
 
-def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(
+    make_node: Callable[[], Node],
+    args: list[str] | None = None,
+    before_teardown: Callable[[Node], None] | None = None,
+) -> int:
     """Create the node, spin it until shutdown, and return the process exit code.
 
     A bad parameter exits with code 2 and one line naming the node, key and value
-    (no traceback: it is the user's input, not a bug).
+    (no traceback: it is the user's input, not a bug). ``before_teardown(node)`` runs when
+    a ``done`` node's messages are acknowledged, before the node and its DDS participant
+    are destroyed (the transport benchmark reports there and waits for its turn to exit).
     """
     dds_profile.apply_default()
     rclpy.init(args=args)
@@ -73,8 +79,11 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         # A node that finishes its job (arm_sim at the end of the scenario) sets `done`.
         while rclpy.ok() and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)
-        if getattr(node, "done", False) and (late := wait_for_acks(node)):
-            node.get_logger().warn(f"exiting with unacknowledged messages on {late}")
+        if getattr(node, "done", False):
+            if late := wait_for_acks(node):
+                node.get_logger().warn(f"exiting with unacknowledged messages on {late}")
+            if before_teardown is not None:
+                before_teardown(node)
     except (ParameterError, SurfaceFollowingError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_CONFIG_ERROR

@@ -8,7 +8,11 @@ every message is prebuilt once and only its stamp changes. The rate the lockstep
 this way bounds what the real graph can reach with the same middleware and executor.
 
 The per-step traffic is the single table :data:`FLOWS`; the workers publish and subscribe
-from it, and a test checks it against the real node modules.
+from it, and a test checks it against the real node modules. ``--lever NAME`` runs a
+variant of that traffic with fewer messages per step (:data:`LEVERS`: merged topics,
+batched F/T samples) so that a change to the real graph can be chosen by its measured
+effect before it is made. A merged or batched message keeps the prebuilt message of its
+carrier topic: the variants measure the cost per message, not per byte.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import IO, Any
 
@@ -41,6 +45,7 @@ from std_msgs.msg import String
 from surface_following import conversions, topics
 from surface_following.lockstep import NS_PER_S, LockstepTiming, StampStore
 from surface_following.node_main import EXECUTOR_VARIABLE, EXECUTORS, run_node
+from surface_following.procstats import mapped_shm, remove_unmapped
 from surface_following_core.phase import Phase
 from surface_following_core.task import SupervisorOutput
 
@@ -67,6 +72,8 @@ READY_SETTLE_POLLS = 6  # x READY_POLL_S with every match complete before "ready
 PROGRESS_EVERY_STEPS = 500
 LINE_PREFIX = "transport_bench:"
 LOG_TAIL_LINES = 15
+EXIT_GAP_S = 0.2  # between one worker's exit and telling the next to exit
+EXIT_TIMEOUT_S = 15.0  # for a worker to tear down once told to exit
 MODULE = "surface_following.transport_bench"  # the workers run `python -m MODULE --worker`
 
 
@@ -142,23 +149,66 @@ FLOWS: tuple[Flow, ...] = (
 )
 
 
-def flows_of(publisher: str) -> tuple[Flow, ...]:
+# Levers: variants of the per-step traffic that publish fewer messages with the same
+# content, measured against FLOWS to choose the next change to the real graph by numbers.
+# A merge keeps the first topic's flow as the carrier of one combined message and drops the
+# others; a batch sends a step's samples of a sample-stamped flow as one message (stamped
+# with the step's last sample, which is what the lockstep gates on).
+LEVER_MERGES: dict[str, tuple[str, ...]] = {
+    "merge_controller_plots": (
+        topics.TRACKING_ERROR,
+        topics.DESIRED_TIP,
+        topics.BETA_HAT,
+        topics.NORMAL,
+    ),
+    "merge_ground_truth": (topics.TRUE_CONTACT, topics.TRUE_TIP),
+}
+LEVER_BATCHES: dict[str, tuple[str, ...]] = {"batch_ft": (topics.FT_RAW, topics.FT_WRENCH)}
+LEVERS: dict[str, str] = {
+    "merge_controller_plots": "surface_controller's 4 plot topics as 1 message per step",
+    "merge_ground_truth": "arm_sim's true contact wrench and tip as 1 message per step",
+    "batch_ft": "the 3 F/T samples of a step as 1 message, raw and filtered",
+}
+
+
+def lever_flows(levers: Sequence[str] = ()) -> tuple[Flow, ...]:
+    """:data:`FLOWS` with the named :data:`LEVERS` applied (ValueError for unknown names)."""
+    unknown = [name for name in levers if name not in LEVERS]
+    if unknown:
+        raise ValueError(f"lever {unknown[0]!r} is not one of {sorted(LEVERS)}")
+    dropped = {t for name in levers for t in LEVER_MERGES.get(name, ())[1:]}
+    batched = {t for name in levers for t in LEVER_BATCHES.get(name, ())}
+    return tuple(
+        replace(flow, per_step=1) if flow.topic in batched else flow
+        for flow in FLOWS
+        if flow.topic not in dropped
+    )
+
+
+def messages_per_step(cycles: int, flows: Sequence[Flow] = FLOWS) -> float:
+    """Messages published per servo step, averaged over a run of ``cycles`` steps."""
+    return sum(flow.total(cycles) for flow in flows) / cycles
+
+
+def flows_of(publisher: str, flows: Sequence[Flow] = FLOWS) -> tuple[Flow, ...]:
     """The flows ``publisher`` publishes, in publication order."""
-    return tuple(flow for flow in FLOWS if flow.publisher == publisher)
+    return tuple(flow for flow in flows if flow.publisher == publisher)
 
 
-def expected_counts(cycles: int) -> dict[str, int]:
+def expected_counts(cycles: int, flows: Sequence[Flow] = FLOWS) -> dict[str, int]:
     """Messages per topic the graph publishes in a run of ``cycles`` steps."""
-    return {flow.topic: flow.total(cycles) for flow in FLOWS}
+    return {flow.topic: flow.total(cycles) for flow in flows}
 
 
-def expected_matches(recorder: bool = False) -> dict[str, tuple[int, int]]:
+def expected_matches(
+    recorder: bool = False, flows: Sequence[Flow] = FLOWS
+) -> dict[str, tuple[int, int]]:
     """``topic -> (publishers, subscribers)`` to be matched before the run starts.
 
     Every flow with a subscriber; with ``recorder`` every topic gets one subscriber more.
     """
     expected = {}
-    for flow in FLOWS:
+    for flow in flows:
         subscribers = len(flow.subscribers) + int(recorder)
         if subscribers:
             expected[flow.topic] = (1, subscribers)
@@ -246,7 +296,12 @@ class _Worker(Node):
     """Publishes and subscribes per :data:`FLOWS`; reports ``ready`` once fully matched."""
 
     def __init__(
-        self, name: str, cycles: int, warmup: int, expected: dict[str, tuple[int, int]]
+        self,
+        name: str,
+        cycles: int,
+        warmup: int,
+        expected: dict[str, tuple[int, int]],
+        flows: tuple[Flow, ...] = FLOWS,
     ) -> None:
         overrides = [Parameter("use_sim_time", value=True)] if name in SIM_TIME_NODES else []
         super().__init__(name, parameter_overrides=overrides)
@@ -267,18 +322,19 @@ class _Worker(Node):
         self.finished_at = 0.0
         self._expected = expected
         self._ready_polls = 0
+        self.flows = flows
         messages = _prebuilt_messages()
         self._out: dict[str, tuple[Any, Any, Any]] = {}
-        for flow in flows_of(name):
+        for flow in flows_of(name, flows):
             message_type, qos = topics.GRAPH[flow.topic]
             message = messages[flow.topic]
             publisher = self.create_publisher(message_type, flow.topic, qos)
             self._out[flow.topic] = (publisher, message, _stamp_of(message))
-        for flow in flows_of(name):
+        for flow in flows_of(name, flows):
             if flow.every_steps == 0:
                 self.send(flow.topic, 0)  # latched, published at start-up (and on change)
         handlers = self.handlers()
-        for flow in FLOWS:
+        for flow in flows:
             if name not in flow.subscribers or flow.topic == topics.CLOCK:
                 continue  # /clock: the time source subscribes (use_sim_time)
             message_type, qos = topics.GRAPH[flow.topic]
@@ -365,7 +421,7 @@ class _ArmSim(_Worker):
         self._step = -1
         self._started_at = 0.0
         self.run_wall_s = 0.0
-        self._flows = flows_of(ARM_SIM)
+        self._flows = flows_of(ARM_SIM, self.flows)
         self._start_timer = None
 
     def handlers(self) -> dict[str, Callable[[Any], None]]:
@@ -521,7 +577,7 @@ class _SurfaceController(_Worker):
         self._statuses: StampStore[bool] = StampStore()
         self._wrenches: StampStore[bool] = StampStore()
         self._next_ns = 0
-        self._flows = flows_of(SURFACE_CONTROLLER)
+        self._flows = flows_of(SURFACE_CONTROLLER, self.flows)
 
     def handlers(self) -> dict[str, Callable[[Any], None]]:
         return {
@@ -583,22 +639,28 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
-def worker_main(name: str, cycles: int, warmup: int, expected_json: str) -> int:
+def worker_main(
+    name: str, cycles: int, warmup: int, expected_json: str, levers: Sequence[str] = ()
+) -> int:
     """Entry of one worker process: spin via ``node_main.run_node``, then report on stdout."""
     _die_with_parent()
     expected = {topic: (int(p), int(s)) for topic, (p, s) in json.loads(expected_json).items()}
+    flows = lever_flows(levers)
     made: list[_Worker] = []
 
     def make() -> _Worker:
-        made.append(WORKER_CLASSES[name](cycles, warmup, expected))
+        made.append(WORKER_CLASSES[name](cycles, warmup, expected, flows))
         return made[0]
 
-    code = run_node(make, args=[])
-    if made and code == 0:
+    def report_and_wait_for_turn(node: Node) -> None:
         worker = made[0]
-        exit_s = time.perf_counter() - worker.finished_at if worker.finished_at else 0.0
-        _emit("result", {**worker.report(), "shutdown_s": exit_s})
-    return code
+        if worker.exit_code != 0:
+            return
+        acked_s = time.perf_counter() - worker.finished_at if worker.finished_at else 0.0
+        _emit("result", {**worker.report(), "acked_s": acked_s})
+        sys.stdin.readline()  # "exit" from the parent (or end of input)
+
+    return run_node(make, args=[], before_teardown=report_and_wait_for_turn)
 
 
 # ------------------------------------------------------------------ the parent
@@ -715,6 +777,7 @@ def run_ceiling(
     domain_id: int | None = None,
     timeout_s: float = 300.0,
     warmup: int = DEFAULT_WARMUP_STEPS,
+    levers: Sequence[str] = (),
 ) -> dict:
     """Run the four message-only workers for ``cycles`` servo steps; return the measurements.
 
@@ -724,8 +787,10 @@ def run_ceiling(
     (SingleThreadedExecutor), via ``$SURFACE_FOLLOWING_EXECUTOR``. ``recorder`` also runs
     the project's ``record`` on every topic of ``topics.GRAPH`` (into a temporary bag).
     Raises TransportBenchError if a worker fails or the run exceeds ``timeout_s`` [s]
-    (every child is killed first).
+    (every child is killed first). ``levers``: names of :data:`LEVERS` applied to the
+    per-step traffic (default: the real graph's :data:`FLOWS`).
     """
+    flows = lever_flows(levers)
     if executor not in EXECUTORS:
         raise ValueError(f"executor {executor!r} is not one of {sorted(EXECUTORS)}")
     if cycles < 2:
@@ -735,7 +800,7 @@ def run_ceiling(
     if domain_id is None:
         domain_id = _own_domain()
     env = _environment(domain_id, executor)
-    expected = expected_matches(recorder)
+    expected = expected_matches(recorder, flows)
     load_before = os.getloadavg()
     started = time.monotonic()
     deadline = started + timeout_s
@@ -744,6 +809,7 @@ def run_ceiling(
     lines: queue.Queue = queue.Queue()
     results: dict[str, dict] = {}
     recorded: dict[str, int] = {}
+    shm_seen: set[str] = set()
     with tempfile.TemporaryDirectory(prefix="transport_bench_") as tmp:
         tmp_dir = Path(tmp)
         bag = tmp_dir / "bag"
@@ -761,9 +827,10 @@ def run_ceiling(
                 command = [sys.executable, "-m", MODULE, "--worker", name]
                 command += ["--cycles", str(cycles), "--warmup", str(warmup)]
                 command += ["--expected", json.dumps(expected)]
+                command += [f"--lever={lever}" for lever in levers]
                 popen = subprocess.Popen(
                     command,
-                    stdin=subprocess.PIPE if name == ARM_SIM else subprocess.DEVNULL,
+                    stdin=subprocess.PIPE,
                     stdout=subprocess.PIPE,
                     stderr=log,
                     env=env,
@@ -773,7 +840,9 @@ def run_ceiling(
                 threading.Thread(
                     target=_read_lines, args=(name, popen.stdout, lines), daemon=True
                 ).start()
-            stage = _wait_run(children, recorder_process, lines, results, deadline, started)
+            stage = _wait_run(
+                children, recorder_process, lines, results, deadline, started, shm_seen
+            )
             logs = {name: process.tail() for name, process in children.items()}
             if recorder_process is not None:
                 _stop_recorder(recorder_process)
@@ -786,11 +855,14 @@ def run_ceiling(
         finally:
             everything = [*children.values(), *([recorder_process] if recorder_process else [])]
             for process in everything:
+                if process.exit_code is None:
+                    shm_seen |= mapped_shm(process.popen.pid)
                 process.kill()
                 process.log.close()
                 if process.popen.stdin is not None:
                     with contextlib.suppress(OSError):
                         process.popen.stdin.close()
+            remove_unmapped(shm_seen)  # what a killed process could not remove itself
     total_wall_s = time.monotonic() - started
     arm = results[ARM_SIM]
     steady_steps = cycles - warmup
@@ -803,6 +875,8 @@ def run_ceiling(
         "warmup_steps": warmup,
         "executor": executor,
         "recorder": recorder,
+        "levers": list(levers),
+        "messages_per_step": messages_per_step(cycles, flows),
         "domain_id": domain_id,
         "cycles_per_s": steady_steps / arm["wall_steady_s"],
         "steady_wall_s": arm["wall_steady_s"],
@@ -817,7 +891,7 @@ def run_ceiling(
         },
         "workers": workers,
         "worker_logs": logs,
-        "expected_published": expected_counts(cycles),
+        "expected_published": expected_counts(cycles, flows),
         "load_average_before": load_before,
         "load_average_after": os.getloadavg(),
         "cpus": os.cpu_count(),
@@ -835,9 +909,20 @@ def _wait_run(
     results: dict[str, dict],
     deadline: float,
     started: float,
+    shm_seen: set[str],
 ) -> dict:
-    """Start ``arm_sim`` once every worker is ready; reap every worker; fill ``results``."""
+    """Start ``arm_sim`` once every worker is ready; fill ``results``; let the workers exit
+    one at a time and reap them. The Fast DDS ``/dev/shm`` files the processes map once
+    ready are added to ``shm_seen``.
+
+    The workers tear down one after another, :data:`EXIT_GAP_S` apart: a Fast DDS 2.14
+    participant destroyed while discovery callbacks about a participant that is leaving at
+    the same moment are still running can spin for minutes in ``set_listener`` (seen here
+    with all four workers exiting at once).
+    """
     ready: set[str] = set()
+    exit_order: list[str] = []
+    exit_deadline = 0.0
     ready_s: dict[str, float] = {}
     exited_s: dict[str, float] = {}
     eof: set[str] = set()
@@ -860,9 +945,29 @@ def _wait_run(
         if stage.startswith("waiting") and ready == set(children):
             startup_s = time.monotonic() - started
             stage = "running"
-            arm = children[ARM_SIM].popen.stdin
-            arm.write("start\n")
-            arm.flush()
+            _tell(children[ARM_SIM], "start")
+            for process in [*children.values(), *([recorder] if recorder else [])]:
+                shm_seen |= mapped_shm(process.popen.pid)
+        if stage == "running" and set(results) == set(children):
+            stage = "exiting"
+            exit_order = list(WORKER_NAMES)
+        if stage == "exiting" and exit_order:
+            current = children[exit_order[0]]
+            if current.popen.stdin is not None and not current.popen.stdin.closed:
+                with contextlib.suppress(BrokenPipeError):  # it has exited already
+                    _tell(current, "exit")
+                    current.popen.stdin.close()
+                exit_deadline = time.monotonic() + EXIT_TIMEOUT_S
+            elif current.reap():
+                exited_s[current.name] = time.monotonic() - started
+                exit_order.pop(0)
+                if exit_order:
+                    time.sleep(EXIT_GAP_S)
+            elif time.monotonic() > exit_deadline:
+                raise TransportBenchError(
+                    f"{current.name} did not exit within {EXIT_TIMEOUT_S} s of being told to "
+                    f"(stuck destroying its DDS participant?)\n{current.tail()}"
+                )
         for process in children.values():
             if process.exit_code is None and process.reap():
                 exited_s[process.name] = time.monotonic() - started
@@ -888,10 +993,18 @@ def _wait_run(
     return {"startup_s": startup_s, "ready_s": ready_s, "exited_s": exited_s}
 
 
+def _tell(process: _Process, line: str) -> None:
+    """One protocol line to a worker's stdin."""
+    process.popen.stdin.write(line + "\n")
+    process.popen.stdin.flush()
+
+
 def _print_summary(result: dict) -> None:
     recorder = "with recorder" if result["recorder"] else "no recorder"
+    levers = ", ".join(result["levers"]) or "the graph's traffic"
     print(
-        f"transport ceiling ({result['executor']}, {recorder}): "
+        f"transport ceiling ({result['executor']}, {recorder}, {levers}: "
+        f"{result['messages_per_step']:.2f} messages/step): "
         f"{result['cycles_per_s']:,.0f} cycles/s over steps "
         f"{result['warmup_steps']}..{result['cycles'] - 1} "
         f"(steady {result['steady_wall_s']:.2f} s, run {result['run_wall_s']:.2f} s, "
@@ -922,11 +1035,21 @@ def main(args: Sequence[str] | None = None) -> int:
     parser.add_argument("--domain-id", type=int, default=None)
     parser.add_argument("--timeout", type=float, default=300.0, help="[s]")
     parser.add_argument("--json", type=Path, default=None, help="also write the result here")
+    parser.add_argument(
+        "--lever",
+        action="append",
+        default=[],
+        choices=sorted(LEVERS),
+        help="apply this variant of the per-step traffic (repeatable): "
+        + "; ".join(f"{name}: {text}" for name, text in LEVERS.items()),
+    )
     parser.add_argument("--worker", choices=WORKER_NAMES, help=argparse.SUPPRESS)
     parser.add_argument("--expected", default="{}", help=argparse.SUPPRESS)
     options = parser.parse_args(args)
     if options.worker:
-        return worker_main(options.worker, options.cycles, options.warmup, options.expected)
+        return worker_main(
+            options.worker, options.cycles, options.warmup, options.expected, options.lever
+        )
     try:
         result = run_ceiling(
             options.cycles,
@@ -935,6 +1058,7 @@ def main(args: Sequence[str] | None = None) -> int:
             options.domain_id,
             options.timeout,
             options.warmup,
+            options.lever,
         )
     except (TransportBenchError, ValueError) as error:
         print(f"transport_bench: error: {error}", file=sys.stderr)

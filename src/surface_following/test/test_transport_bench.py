@@ -151,3 +151,43 @@ def test_bad_arguments_fail_before_anything_starts() -> None:
         tb.run_ceiling(100, executor="multi")
     with pytest.raises(ValueError, match="cycles"):
         tb.run_ceiling(1)
+    with pytest.raises(ValueError, match="lever 'fewer' is not one of"):
+        tb.run_ceiling(100, levers=["fewer"])
+
+
+def test_the_graph_traffic_is_sixteen_messages_per_step() -> None:
+    # 1 joint state + 3 raw + 2 ground truth + 3 filtered + 1 servo wrench + 1 status
+    # + 1 command + 4 plots; in 1000 steps also 10 temperatures, 101 /clock, 3 latched
+    # messages, and step 0 has no raw sample (−3) and one zero wrench (−2)
+    extra = (10 + 101 + 3 - 3 - 2) / 1000
+    assert tb.messages_per_step(1000) == pytest.approx(16 + extra)
+
+
+@pytest.mark.parametrize(
+    ("levers", "fewer_per_step"),
+    [
+        (["merge_controller_plots"], 3),
+        (["merge_ground_truth"], 1),
+        (["batch_ft"], 4),
+        (["merge_controller_plots", "merge_ground_truth", "batch_ft"], 8),
+    ],
+)
+def test_each_lever_removes_its_messages_and_keeps_the_lockstep_topics(
+    levers: list[str], fewer_per_step: int
+) -> None:
+    flows = tb.lever_flows(levers)
+    saved = tb.messages_per_step(1000) - tb.messages_per_step(1000, flows)
+    assert saved == pytest.approx(fewer_per_step, abs=0.01)
+    # what the lockstep waits for is unchanged: the same subscribed topics and subscribers
+    assert tb.expected_matches(flows=flows) == tb.expected_matches()
+    counts = tb.expected_counts(300, flows)
+    assert counts[topics.JOINT_STATES] == counts[topics.JOINT_COMMANDS] == 300
+
+
+def test_a_batched_sample_carries_the_stamp_the_lockstep_gates_on() -> None:
+    raw = next(f for f in tb.lever_flows(["batch_ft"]) if f.topic == topics.FT_RAW)
+    filtered = next(f for f in tb.lever_flows(["batch_ft"]) if f.topic == topics.FT_WRENCH)
+    assert raw.stamps(0, 299) == []
+    assert raw.stamps(1, 299) == [MS]  # the last of the step's three samples
+    assert raw.stamps(7, 299) == [7 * MS]
+    assert filtered.stamps(0, 299) == [0]

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 from pathlib import Path
 
 import pytest
 
-from surface_following import topics
+from surface_following import procstats, topics
 from surface_following import transport_bench as tb
 
 CYCLES = 300
@@ -26,9 +27,15 @@ def children_of(pid: int) -> list[int]:
     return found
 
 
+def fast_dds_files() -> set[str]:
+    return {p.name for p in procstats.SHM.iterdir() if p.name.startswith("fastrtps_")}
+
+
 @pytest.fixture(scope="module")
 def result() -> dict:
-    return tb.run_ceiling(CYCLES, executor="events", timeout_s=60.0, warmup=100)
+    before = fast_dds_files()
+    run = tb.run_ceiling(CYCLES, executor="events", timeout_s=60.0, warmup=100)
+    return {**run, "new_shm_files": fast_dds_files() - before}
 
 
 def test_every_step_completes_and_every_worker_exits_zero(result: dict) -> None:
@@ -75,7 +82,33 @@ def test_the_result_fields_are_sane(result: dict) -> None:
     assert len(result["load_average_before"]) == 3
 
 
+def test_the_workers_exit_one_at_a_time_and_leave_no_shared_memory(result: dict) -> None:
+    exited = result["exited_s"]
+    order = sorted(exited, key=exited.get)
+    assert order == list(tb.WORKER_NAMES)
+    gaps = [exited[b] - exited[a] for a, b in itertools.pairwise(order)]
+    assert min(gaps) >= tb.EXIT_GAP_S
+    assert not result["new_shm_files"] - procstats.shm_in_use()
+
+
 def test_a_timeout_kills_every_worker_and_says_where_it_stopped() -> None:
     with pytest.raises(tb.TransportBenchError, match="timed out while waiting"):
         tb.run_ceiling(CYCLES, timeout_s=0.3)
     assert children_of(os.getpid()) == []
+
+
+def test_a_lever_run_publishes_the_variant_traffic_and_completes_every_step() -> None:
+    levers = ["merge_controller_plots", "merge_ground_truth", "batch_ft"]
+    run = tb.run_ceiling(CYCLES, timeout_s=60.0, warmup=100, levers=levers)
+    flows = tb.lever_flows(levers)
+    expected = tb.expected_counts(CYCLES, flows)
+    assert run["levers"] == levers
+    assert run["messages_per_step"] == pytest.approx(tb.messages_per_step(CYCLES, flows))
+    for name, worker in run["workers"].items():
+        assert worker["exit_code"] == 0, name
+        assert worker["steps"] == CYCLES, name
+        assert worker["repeats"] == 0, name
+        mine = tb.flows_of(name, flows)
+        assert worker["published"] == {f.topic: expected[f.topic] for f in mine}, name
+    ft = run["workers"]["ft_sensor"]["received"]
+    assert ft[topics.FT_RAW] == CYCLES - 1  # one batch per step after step 0
