@@ -8,6 +8,7 @@ package_name = "surface_following"
 EXECUTABLES = {
     "smoke": "surface_following.smoke:main",
     "bench": "surface_following.bench:main",
+    "transport_bench": "surface_following.transport_bench:main",
     "arm_sim": "surface_following.arm_sim:main",
     "ft_sensor": "surface_following.ft_sensor:main",
     "phase_supervisor": "surface_following.phase_supervisor:main",
