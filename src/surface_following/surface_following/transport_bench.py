@@ -149,25 +149,34 @@ FLOWS: tuple[Flow, ...] = (
 )
 
 
-# Levers: variants of the per-step traffic that publish fewer messages with the same
-# content, measured against FLOWS to choose the next change to the real graph by numbers.
-# A merge keeps the first topic's flow as the carrier of one combined message and drops the
-# others; a batch sends a step's samples of a sample-stamped flow as one message (stamped
-# with the step's last sample, which is what the lockstep gates on).
-LEVER_MERGES: dict[str, tuple[str, ...]] = {
-    "merge_controller_plots": (
-        topics.TRACKING_ERROR,
-        topics.DESIRED_TIP,
-        topics.BETA_HAT,
-        topics.NORMAL,
+@dataclass(frozen=True)
+class Lever:
+    """A variant of the per-step traffic with fewer messages and the same content.
+
+    ``merge``: topics sent as one message, carried by the first topic's flow (the others
+    are dropped). ``batch``: sample-stamped flows whose samples of a step travel as one
+    message, stamped with the step's last sample (what the lockstep gates on).
+    """
+
+    description: str
+    merge: tuple[str, ...] = ()
+    batch: tuple[str, ...] = ()
+
+
+# Measured against FLOWS to choose the next change to the real graph by numbers.
+LEVERS: dict[str, Lever] = {
+    "merge_controller_plots": Lever(
+        "surface_controller's 4 plot topics as 1 message per step",
+        merge=(topics.TRACKING_ERROR, topics.DESIRED_TIP, topics.BETA_HAT, topics.NORMAL),
     ),
-    "merge_ground_truth": (topics.TRUE_CONTACT, topics.TRUE_TIP),
-}
-LEVER_BATCHES: dict[str, tuple[str, ...]] = {"batch_ft": (topics.FT_RAW, topics.FT_WRENCH)}
-LEVERS: dict[str, str] = {
-    "merge_controller_plots": "surface_controller's 4 plot topics as 1 message per step",
-    "merge_ground_truth": "arm_sim's true contact wrench and tip as 1 message per step",
-    "batch_ft": "the 3 F/T samples of a step as 1 message, raw and filtered",
+    "merge_ground_truth": Lever(
+        "arm_sim's true contact wrench and tip as 1 message per step",
+        merge=(topics.TRUE_CONTACT, topics.TRUE_TIP),
+    ),
+    "batch_ft": Lever(
+        "the 3 F/T samples of a step as 1 message, raw and filtered",
+        batch=(topics.FT_RAW, topics.FT_WRENCH),
+    ),
 }
 
 
@@ -176,8 +185,8 @@ def lever_flows(levers: Sequence[str] = ()) -> tuple[Flow, ...]:
     unknown = [name for name in levers if name not in LEVERS]
     if unknown:
         raise ValueError(f"lever {unknown[0]!r} is not one of {sorted(LEVERS)}")
-    dropped = {t for name in levers for t in LEVER_MERGES.get(name, ())[1:]}
-    batched = {t for name in levers for t in LEVER_BATCHES.get(name, ())}
+    dropped = {t for name in levers for t in LEVERS[name].merge[1:]}
+    batched = {t for name in levers for t in LEVERS[name].batch}
     return tuple(
         replace(flow, per_step=1) if flow.topic in batched else flow
         for flow in FLOWS
@@ -322,15 +331,15 @@ class _Worker(Node):
         self.finished_at = 0.0
         self._expected = expected
         self._ready_polls = 0
-        self.flows = flows
+        self.own_flows = flows_of(name, flows)  # what this worker publishes, in order
         messages = _prebuilt_messages()
         self._out: dict[str, tuple[Any, Any, Any]] = {}
-        for flow in flows_of(name, flows):
+        for flow in self.own_flows:
             message_type, qos = topics.GRAPH[flow.topic]
             message = messages[flow.topic]
             publisher = self.create_publisher(message_type, flow.topic, qos)
             self._out[flow.topic] = (publisher, message, _stamp_of(message))
-        for flow in flows_of(name, flows):
+        for flow in self.own_flows:
             if flow.every_steps == 0:
                 self.send(flow.topic, 0)  # latched, published at start-up (and on change)
         handlers = self.handlers()
@@ -421,7 +430,6 @@ class _ArmSim(_Worker):
         self._step = -1
         self._started_at = 0.0
         self.run_wall_s = 0.0
-        self._flows = flows_of(ARM_SIM, self.flows)
         self._start_timer = None
 
     def handlers(self) -> dict[str, Callable[[Any], None]]:
@@ -447,7 +455,7 @@ class _ArmSim(_Worker):
         self._publish_step(0)
 
     def _publish_step(self, k: int) -> None:
-        for flow in self._flows:
+        for flow in self.own_flows:
             for stamp_ns in flow.stamps(k, self.last, self.period_ns):
                 self.send(flow.topic, stamp_ns)
         if k == self.warmup:
@@ -577,7 +585,6 @@ class _SurfaceController(_Worker):
         self._statuses: StampStore[bool] = StampStore()
         self._wrenches: StampStore[bool] = StampStore()
         self._next_ns = 0
-        self._flows = flows_of(SURFACE_CONTROLLER, self.flows)
 
     def handlers(self) -> dict[str, Callable[[Any], None]]:
         return {
@@ -615,7 +622,7 @@ class _SurfaceController(_Worker):
         while not self.done and self._ready(self._next_ns):
             stamp_ns = self._next_ns
             k = stamp_ns // self.period_ns
-            for flow in self._flows:
+            for flow in self.own_flows:
                 for stamp in flow.stamps(k, self.last, self.period_ns):
                     self.send(flow.topic, stamp)
             self._next_ns += self.period_ns
@@ -951,23 +958,6 @@ def _wait_run(
         if stage == "running" and set(results) == set(children):
             stage = "exiting"
             exit_order = list(WORKER_NAMES)
-        if stage == "exiting" and exit_order:
-            current = children[exit_order[0]]
-            if current.popen.stdin is not None and not current.popen.stdin.closed:
-                with contextlib.suppress(BrokenPipeError):  # it has exited already
-                    _tell(current, "exit")
-                    current.popen.stdin.close()
-                exit_deadline = time.monotonic() + EXIT_TIMEOUT_S
-            elif current.reap():
-                exited_s[current.name] = time.monotonic() - started
-                exit_order.pop(0)
-                if exit_order:
-                    time.sleep(EXIT_GAP_S)
-            elif time.monotonic() > exit_deadline:
-                raise TransportBenchError(
-                    f"{current.name} did not exit within {EXIT_TIMEOUT_S} s of being told to "
-                    f"(stuck destroying its DDS participant?)\n{current.tail()}"
-                )
         for process in children.values():
             if process.exit_code is None and process.reap():
                 exited_s[process.name] = time.monotonic() - started
@@ -975,6 +965,22 @@ def _wait_run(
                 raise TransportBenchError(
                     f"{process.name} exited with code {process.exit_code} while {stage}\n"
                     f"{process.tail()}"
+                )
+        if stage == "exiting" and exit_order:
+            current = children[exit_order[0]]
+            if current.popen.stdin is not None and not current.popen.stdin.closed:
+                with contextlib.suppress(BrokenPipeError):  # it has exited already
+                    _tell(current, "exit")
+                    current.popen.stdin.close()
+                exit_deadline = time.monotonic() + EXIT_TIMEOUT_S
+            elif current.exit_code is not None:  # reaped above
+                exit_order.pop(0)
+                if exit_order:
+                    time.sleep(EXIT_GAP_S)
+            elif time.monotonic() > exit_deadline:
+                raise TransportBenchError(
+                    f"{current.name} did not exit within {EXIT_TIMEOUT_S} s of being told to "
+                    f"(stuck destroying its DDS participant?)\n{current.tail()}"
                 )
         if recorder is not None and recorder.reap():
             raise TransportBenchError(
@@ -1041,7 +1047,7 @@ def main(args: Sequence[str] | None = None) -> int:
         default=[],
         choices=sorted(LEVERS),
         help="apply this variant of the per-step traffic (repeatable): "
-        + "; ".join(f"{name}: {text}" for name, text in LEVERS.items()),
+        + "; ".join(f"{name}: {lever.description}" for name, lever in LEVERS.items()),
     )
     parser.add_argument("--worker", choices=WORKER_NAMES, help=argparse.SUPPRESS)
     parser.add_argument("--expected", default="{}", help=argparse.SUPPRESS)
