@@ -48,7 +48,12 @@ def read(pid: int) -> ProcSample | None:
 
 
 def mapped_shm(pid: int) -> set[str]:
-    """Names of the ``/dev/shm`` files the process maps (empty if it has gone)."""
+    """Names of the ``/dev/shm`` files the process maps (empty if it has gone).
+
+    A mapping of a deleted file does not count: it holds the old file, not a new one that
+    took its name (Fast DDS reuses port names, and a long-lived process such as a test
+    runner can keep an old port's segment mapped after the port was removed).
+    """
     try:
         maps = Path(f"/proc/{pid}/maps").read_text()
     except (FileNotFoundError, ProcessLookupError, PermissionError):
@@ -56,8 +61,8 @@ def mapped_shm(pid: int) -> set[str]:
     names = set()
     for line in maps.splitlines():
         _, found, rest = line.partition(" /dev/shm/")
-        if found:
-            names.add(rest.split(" (deleted)")[0].strip())
+        if found and not rest.endswith(" (deleted)"):
+            names.add(rest.strip())
     return names
 
 

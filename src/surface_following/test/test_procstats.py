@@ -59,3 +59,18 @@ def test_only_unmapped_fast_dds_files_are_removed() -> None:
     finally:
         for path in (unmapped, mapped, foreign):
             path.unlink(missing_ok=True)
+
+
+@pytest.mark.skipif(not SHM.is_dir(), reason="no /dev/shm")
+def test_a_mapping_of_a_deleted_file_does_not_keep_a_new_file_of_that_name() -> None:
+    reused = SHM / f"fastrtps_sftest_{os.getpid()}_port"
+    reused.write_bytes(b"\0" * 4096)
+    try:
+        with open(reused, "r+b") as file, mmap.mmap(file.fileno(), 4096) as _view:
+            reused.unlink()
+            reused.write_bytes(b"\0" * 4096)  # a new file with the old name, mapped by none
+            assert reused.name not in procstats.mapped_shm(os.getpid())
+            assert procstats.remove_unmapped({reused.name}) == [reused.name]
+            assert not reused.exists()
+    finally:
+        reused.unlink(missing_ok=True)
