@@ -21,8 +21,10 @@ from rclpy.serialization import deserialize_message
 
 from surface_following import conversions, topics
 from surface_following.bringup import executable
+from surface_following.match_report import MatchReporter
 
 TOPIC_TYPES = {topic: message_type for topic, (message_type, _) in topics.GRAPH.items()}
+PROBE_NAME = "graph_probe"
 LATCHED_TOPICS = {topics.PHASE, topics.WALL_ESTIMATE, topics.ARM_SAFETY}
 
 
@@ -73,12 +75,13 @@ def run_graph(overrides: list[str], timeout_s: float = 600.0) -> Capture:
     capture = Capture(payloads={topic: [] for topic in TOPIC_TYPES})
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
-    node = rclpy.create_node("graph_probe", context=context, start_parameter_services=False)
+    node = rclpy.create_node(PROBE_NAME, context=context, start_parameter_services=False)
     for topic, message_type in TOPIC_TYPES.items():
         qos = topics.GRAPH[topic][1]
         node.create_subscription(
             message_type, topic, capture.payloads[topic].append, qos, raw=True
         )
+    MatchReporter(node)  # bringup waits until the probe's readers have matched (--wait-ready)
     executor = EventsExecutor(context=context)  # keeps up with the graph under load
     executor.add_node(node)
     stop = threading.Event()
@@ -90,6 +93,7 @@ def run_graph(overrides: list[str], timeout_s: float = 600.0) -> Capture:
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     command = [str(executable("bringup")), "--domain-id", os.environ["ROS_DOMAIN_ID"]]
+    command += ["--wait-ready", PROBE_NAME]
     for override in overrides:
         command += ["-p", override]
     for topic in TOPIC_TYPES:

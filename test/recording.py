@@ -32,6 +32,7 @@ from rclpy.qos import QoSProfile
 
 from surface_following import description, inprocess, settings, topics
 from surface_following.bringup import EXPECTED_MATCHES, executable, parse_override
+from surface_following.match_report import MatchReporter
 from surface_following_core.trajectory import CdabcTrajectory
 
 # One short CDABC cycle (≈ 2.2 s simulated).
@@ -46,6 +47,8 @@ SHORT_RUN = [
     "tail_s:=0.1",
 ]
 PROBE_DEPTH = 20_000
+PROBE_NAME = "record_probe"
+RECORDER_NAME = "record"  # the recorder's node name: bringup waits for its match report
 RUN_TIMEOUT_S = 600.0  # the short run takes 20-60 s of wall time on the 2-core machine
 STREAMED_TOPICS = [topic for topic in TOPIC_TYPES if topic not in LATCHED_TOPICS]
 
@@ -117,6 +120,7 @@ def bringup_command(overrides: Sequence[str], subscribers_per_topic: int) -> lis
     so waiting for "N more" would be satisfied by them: /clock gets its waits topped up.
     """
     command = [str(executable("bringup")), "--domain-id", os.environ["ROS_DOMAIN_ID"]]
+    command += ["--wait-ready", PROBE_NAME, "--wait-ready", RECORDER_NAME]
     for override in overrides:
         command += ["-p", override]
     for topic in STREAMED_TOPICS:
@@ -162,10 +166,11 @@ def record_graph(bag: Path, overrides: Sequence[str], extra: Sequence[str] = ())
     recorder = start_recorder(bag, log_path, extra)
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
-    node = rclpy.create_node("record_probe", context=context, start_parameter_services=False)
+    node = rclpy.create_node(PROBE_NAME, context=context, start_parameter_services=False)
     for topic, message_type in TOPIC_TYPES.items():
         append = run.capture.payloads[topic].append
         node.create_subscription(message_type, topic, append, probe_qos(topic), raw=True)
+    MatchReporter(node)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     stop = threading.Event()

@@ -25,10 +25,12 @@ from sensor_msgs.msg import JointState
 from surface_following import conversions, inprocess, topics
 from surface_following.bringup import executable, parse_override
 from surface_following.isolation import claim_domain_id
+from surface_following.match_report import MatchReporter
 from surface_following.qos import LOCKSTEP
 
 ZETAS_MM = (0.0, 5.0)
 RUN_TIMEOUT_S = 300.0
+PROBE_NAME = "isolation_probe"
 
 
 class TorqueProbe:
@@ -38,12 +40,13 @@ class TorqueProbe:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, args=[], domain_id=domain_id)
         self.node = rclpy.create_node(
-            "isolation_probe", context=self.context, start_parameter_services=False
+            PROBE_NAME, context=self.context, start_parameter_services=False
         )
         self.payloads: list[bytes] = []
         self.node.create_subscription(
             JointState, topics.JOINT_COMMANDS, self.payloads.append, LOCKSTEP, raw=True
         )
+        MatchReporter(self.node)  # bringup starts when the probe's reader matched
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
@@ -83,6 +86,7 @@ def overrides(zeta_mm: float) -> list[str]:
 def bringup_command(domain_id: int, log_dir: Path, zeta_mm: float) -> list[str]:
     command = [str(executable("bringup")), "--domain-id", str(domain_id)]
     command += ["--log-dir", str(log_dir), "--wait-subscriber", topics.JOINT_COMMANDS]
+    command += ["--wait-ready", PROBE_NAME]
     for override in overrides(zeta_mm):
         command += ["-p", override]
     return command

@@ -24,14 +24,18 @@ from pathlib import Path
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from surface_following import conversions, dds_profile, settings, topics
+from surface_following import conversions, dds_profile, matching, settings, topics
 from surface_following.isolation import claim_domain_id
+from surface_following.matching import MatchReport
 from surface_following.parameters import ParameterError, ParameterSpec
 from surface_following.procstats import ProcHistory, mapped_shm, remove_unmapped
+from surface_following.qos import LATCHED
 
 PACKAGE = "surface_following"
 NODES = settings.NODE_NAMES
@@ -182,19 +186,20 @@ def run_graph(
     run_timeout_s: float = 3600.0,
     extra_args: dict[str, list[str]] | None = None,
     progress: Callable[[int], None] | None = None,
-    settle_s: float = 0.5,
     watched: Sequence[Child] = (),
     shm_seen: set[str] | None = None,
+    reporters: Sequence[str] = (),
 ) -> GraphRun:
     """Form the graph, start the scenario, wait until arm_sim finishes; stop everything.
 
-    ``progress(sim_time_ns)`` is called about every 50 ms while the run goes on. After the
-    discovery counts are complete the graph gets ``settle_s`` for every pair to match.
-    ``watched`` processes (a recorder) are not stopped here, but their death fails the run
-    like a node's. Any death is noticed within about 50 ms. When the nodes have stopped,
-    the ``/dev/shm`` files they mapped and no live process maps any more are removed;
-    their names are added to ``shm_seen`` (the caller removes a watched process's after
-    stopping it, with ``procstats.remove_unmapped``).
+    ``progress(sim_time_ns)`` is called about every 50 ms while the run goes on. The run
+    starts when the discovery counts reach ``expected`` and every node, every ``watched``
+    process (a recorder) and every named extra ``reporters`` (a test probe) has reported all
+    its endpoints matched (``matching``). ``watched`` processes are not stopped here, but
+    their death fails the run like a node's. Any death is noticed within about 50 ms.
+    When the nodes have stopped, the ``/dev/shm`` files they mapped and no live process
+    maps any more are removed; their names are added to ``shm_seen`` (the caller removes a
+    watched process's after stopping it, with ``procstats.remove_unmapped``).
     """
     expected = {**EXPECTED_MATCHES, **(expected or {})}
     extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
@@ -210,9 +215,14 @@ def run_graph(
         sim_time_ns[0] = conversions.from_time(message.clock)
 
     node.create_subscription(Clock, topics.CLOCK, on_clock, PROGRESS)
+    reports = MatchReports(node)
+    required = [*(c.name for c in everyone), *reporters]
     try:
         deadline = time.monotonic() + match_timeout_s
-        while missing := topics.missing_matches(node, expected):
+        while missing := (
+            topics.missing_matches(node, expected)
+            or matching.unmatched(reports.latest, required, expected)
+        ):
             if (dead := first_dead(everyone)) is not None:
                 raise failure(dead)
             if time.monotonic() > deadline:
@@ -220,7 +230,6 @@ def run_graph(
             for history in histories:
                 history.shm |= mapped_shm(history.pid)
             rclpy.spin_once(node, timeout_sec=0.05)
-        time.sleep(settle_s)
         client = node.create_client(Trigger, topics.START_SERVICE)
         if not client.wait_for_service(timeout_sec=match_timeout_s):
             raise BringupError(f"service {topics.START_SERVICE} did not appear")
@@ -262,6 +271,23 @@ def run_graph(
             shm_seen |= seen
 
 
+class MatchReports:
+    """The latest ``/graph/matches`` report of every node (``matching``)."""
+
+    def __init__(self, node: Node) -> None:
+        self.latest: dict[str, MatchReport] = {}
+        self._log = node.get_logger()
+        node.create_subscription(DiagnosticStatus, topics.MATCHES, self._on_report, LATCHED)
+
+    def _on_report(self, message: DiagnosticStatus) -> None:
+        try:
+            report = conversions.match_report_from_message(message)
+        except conversions.MessageError as error:
+            self._log.warning(f"ignored: {error}")
+            return
+        self.latest[report.node] = report
+
+
 def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:
     """Expected matches raised by one subscriber per listed topic."""
     expected: dict[str, tuple[int, int]] = {}
@@ -296,6 +322,13 @@ def main(args: list[str] | None = None) -> int:
         metavar="TOPIC",
         help="also wait for one more subscriber on TOPIC (a recorder, a probe) before start",
     )
+    parser.add_argument(
+        "--wait-ready",
+        action="append",
+        default=[],
+        metavar="NODE",
+        help="also wait for NODE's report that all its endpoints matched (a probe) before start",
+    )
     options = parser.parse_args(args)
     try:
         params = options.params_file or default_params_file()
@@ -318,7 +351,12 @@ def main(args: list[str] | None = None) -> int:
             override_path.write_text(yaml.safe_dump(document))
             files.append(override_path)
         print(f"bringup: ROS_DOMAIN_ID={domain}, logs in {log_dir}", flush=True)
-        run_graph(files, log_dir, expected=extra_subscribers(options.wait_subscriber))
+        run_graph(
+            files,
+            log_dir,
+            expected=extra_subscribers(options.wait_subscriber),
+            reporters=options.wait_ready,
+        )
     except (ParameterError, BringupError) as error:
         print(f"bringup: error: {error}", file=sys.stderr)
         return 1

@@ -15,6 +15,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchS
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 
+from surface_following.matching import KINDS, Endpoint, MatchReport
 from surface_following_core.phase import Phase
 from surface_following_core.task import SupervisorOutput
 
@@ -217,3 +218,27 @@ def status_from_message(message: DiagnosticArray) -> SupervisorStatus:
         )
     except (KeyError, ValueError) as error:
         raise MessageError(f"malformed supervisor status {values}: {error}") from error
+
+
+def match_report(report: MatchReport) -> DiagnosticStatus:
+    """A node's matched endpoints: one ``"pub TOPIC"``/``"sub TOPIC"`` key per endpoint."""
+    return DiagnosticStatus(
+        level=DiagnosticStatus.OK,
+        name=report.node,
+        message=f"{len(report.endpoints)} endpoints",
+        values=[
+            KeyValue(key=f"{e.kind} {e.topic}", value=str(e.matched)) for e in report.endpoints
+        ],
+    )
+
+
+def match_report_from_message(message: DiagnosticStatus) -> MatchReport:
+    endpoints = []
+    for entry in message.values:
+        kind, _, topic = entry.key.partition(" ")
+        if kind not in KINDS or not topic.startswith("/") or not entry.value.isdigit():
+            raise MessageError(
+                f"match report of {message.name!r}: bad entry {entry.key!r}: {entry.value!r}"
+            )
+        endpoints.append(Endpoint(topic, kind, int(entry.value)))
+    return MatchReport(message.name, tuple(sorted(endpoints)))

@@ -14,6 +14,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from surface_following import dds_profile
+from surface_following.match_report import MatchReporter
 from surface_following.parameters import ParameterError
 from surface_following_core.errors import SurfaceFollowingError
 
@@ -61,6 +62,7 @@ def run_node(
     make_node: Callable[[], Node],
     args: list[str] | None = None,
     before_teardown: Callable[[Node], None] | None = None,
+    report_matches: bool = True,
 ) -> int:
     """Create the node, spin it until shutdown, and return the process exit code.
 
@@ -68,6 +70,8 @@ def run_node(
     (no traceback: it is the user's input, not a bug). ``before_teardown(node)`` runs when
     a ``done`` node's messages are acknowledged, before the node and its DDS participant
     are destroyed (the transport benchmark reports there and waits for its turn to exit).
+    With ``report_matches`` the node reports its matched endpoints for bringup's start
+    (``match_report``).
     """
     dds_profile.apply_default()
     rclpy.init(args=args)
@@ -75,6 +79,8 @@ def run_node(
     try:
         executor = make_executor()
         node = make_node()
+        if report_matches:
+            MatchReporter(node)  # its timer keeps it alive as long as the node
         executor.add_node(node)
         # A node that finishes its job (arm_sim at the end of the scenario) sets `done`.
         while rclpy.ok() and not getattr(node, "done", False):

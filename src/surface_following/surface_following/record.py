@@ -66,6 +66,7 @@ from rosbags.interfaces import (
 import surface_following
 from surface_following import dds_profile
 from surface_following.bagio import BagError, BagWriter, TopicSpec
+from surface_following.match_report import MatchReporter
 
 EXIT_ERROR = 1
 # Subscription depth: the DDS reader buffers this many messages per topic while Python is
@@ -368,6 +369,15 @@ class RecorderNode(Node):
             f"recording to {options.output} (stamps: {'sim time' if sim_time else 'system time'})"
         )
         self._scan()
+        # a run waits until the recorder has subscribed to and matched every named topic
+        MatchReporter(self, pending=self.pending_topics)
+
+    def pending_topics(self) -> list[str]:
+        """Topics named on the command line and not yet subscribed (no publisher seen)."""
+        done = self._names | self._skipped
+        return [
+            t for t in self._options.topics if t not in done and topic_selected(t, self._options)
+        ]
 
     # discovery
     def _scan(self) -> None:

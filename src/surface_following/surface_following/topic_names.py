@@ -18,3 +18,5 @@ TRUE_CONTACT = "/arm_sim/contact_wrench"
 TRUE_TIP = "/arm_sim/tip"
 ARM_SAFETY = "/arm_sim/safety"
 START_SERVICE = "/arm_sim/start"
+# every process of a run reports its matched endpoints here (matching.py)
+MATCHES = "/graph/matches"

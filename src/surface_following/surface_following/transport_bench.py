@@ -667,7 +667,7 @@ def worker_main(
         _emit("result", {**worker.report(), "acked_s": acked_s})
         sys.stdin.readline()  # "exit" from the parent (or end of input)
 
-    return run_node(make, args=[], before_teardown=report_and_wait_for_turn)
+    return run_node(make, args=[], before_teardown=report_and_wait_for_turn, report_matches=False)
 
 
 # ------------------------------------------------------------------ the parent

@@ -6,9 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 
 from surface_following import conversions
+from surface_following.matching import Endpoint, MatchReport
 from surface_following_core.phase import Phase
 from surface_following_core.task import SupervisorOutput
 
@@ -86,3 +88,23 @@ def test_status_without_the_supervisor_entry_is_rejected() -> None:
     message.status[0].name = "something_else"
     with pytest.raises(conversions.MessageError, match="holds 0 'phase_supervisor' entries"):
         conversions.status_from_message(message)
+
+
+def test_match_report_round_trips_through_a_diagnostic_status() -> None:
+    report = MatchReport(
+        "record",
+        (Endpoint("/clock", "sub", 0), Endpoint("/joint_states", "pub", 4)),
+    )
+    message = conversions.match_report(report)
+    assert [kv.key for kv in message.values] == ["sub /clock", "pub /joint_states"]
+    assert conversions.match_report_from_message(message) == report
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("get /clock", "1"), ("pub clock", "1"), ("pub /clock", "-1"), ("pub /clock", "x")],
+)
+def test_match_report_with_a_foreign_entry_is_rejected(key: str, value: str) -> None:
+    message = DiagnosticStatus(name="tool", values=[KeyValue(key=key, value=value)])
+    with pytest.raises(conversions.MessageError, match=f"'tool': bad entry '{key}'"):
+        conversions.match_report_from_message(message)
