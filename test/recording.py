@@ -113,14 +113,18 @@ def sim_time_nodes() -> int:
     )
 
 
-def bringup_command(overrides: Sequence[str], subscribers_per_topic: int) -> list[str]:
-    """bringup waiting for ``subscribers_per_topic`` extra subscribers on every streamed topic.
+def bringup_command(
+    overrides: Sequence[str], subscribers_per_topic: int, ready: Sequence[str] = (RECORDER_NAME,)
+) -> list[str]:
+    """bringup waiting for ``subscribers_per_topic`` extra subscribers on every streamed topic
+    and for the match reports of the ``ready`` nodes (the recorder, a probe).
 
     bringup's own table expects no /clock subscriber, but the sim-time nodes have one each,
     so waiting for "N more" would be satisfied by them: /clock gets its waits topped up.
     """
     command = [str(executable("bringup")), "--domain-id", os.environ["ROS_DOMAIN_ID"]]
-    command += ["--wait-ready", PROBE_NAME, "--wait-ready", RECORDER_NAME]
+    for name in ready:
+        command += ["--wait-ready", name]
     for override in overrides:
         command += ["-p", override]
     for topic in STREAMED_TOPICS:
@@ -182,7 +186,9 @@ def record_graph(bag: Path, overrides: Sequence[str], extra: Sequence[str] = ())
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
-        run.bringup_returncode, run.bringup_output = run_bringup(bringup_command(overrides, 2))
+        run.bringup_returncode, run.bringup_output = run_bringup(
+            bringup_command(overrides, 2, ready=(PROBE_NAME, RECORDER_NAME))
+        )
         # the probe takes what its readers still hold
         counts = None
         deadline = time.monotonic() + 300.0

@@ -35,11 +35,13 @@ from surface_following.qos import LATCHED, LOCKSTEP
 
 REPLAY = [sys.executable, "-m", "surface_following.replay"]
 NODES = ("ft_sensor", "phase_supervisor")
-# one entry per subscription of the two fresh nodes
+# one entry per subscription of the two fresh nodes, and their reports that their readers
+# matched the replay's writers (a reader that has not yet matched drops what it is sent)
 WAIT_FOR_NODES = [
     *("--wait-subscriber", topics.JOINT_STATES) * 2,
     *("--wait-subscriber", topics.FT_RAW),
     *("--wait-subscriber", topics.FT_TEMPERATURE),
+    *(argument for node in NODES for argument in ("--wait-ready", node)),
 ]
 
 

@@ -24,18 +24,15 @@ from pathlib import Path
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
-from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from surface_following import conversions, dds_profile, matching, settings, topics
 from surface_following.isolation import claim_domain_id
-from surface_following.matching import MatchReport
+from surface_following.match_report import MatchReports
 from surface_following.parameters import ParameterError, ParameterSpec
 from surface_following.procstats import ProcHistory, mapped_shm, remove_unmapped
-from surface_following.qos import LATCHED
 
 PACKAGE = "surface_following"
 NODES = settings.NODE_NAMES
@@ -269,23 +266,6 @@ def run_graph(
         remove_unmapped(seen)
         if shm_seen is not None:
             shm_seen |= seen
-
-
-class MatchReports:
-    """The latest ``/graph/matches`` report of every node (``matching``)."""
-
-    def __init__(self, node: Node) -> None:
-        self.latest: dict[str, MatchReport] = {}
-        self._log = node.get_logger()
-        node.create_subscription(DiagnosticStatus, topics.MATCHES, self._on_report, LATCHED)
-
-    def _on_report(self, message: DiagnosticStatus) -> None:
-        try:
-            report = conversions.match_report_from_message(message)
-        except conversions.MessageError as error:
-            self._log.warning(f"ignored: {error}")
-            return
-        self.latest[report.node] = report
 
 
 def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:

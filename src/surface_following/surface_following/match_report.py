@@ -1,7 +1,8 @@
 """A node's report of its matched endpoints on ``/graph/matches`` (see ``matching``).
 
 Every node started through ``node_main.run_node``, the recorder and the test probes carry
-one; ``bringup`` reads the reports and starts a run only when every pair has matched.
+a `MatchReporter`; ``bringup`` and ``replay --wait-ready`` read the reports (`MatchReports`)
+and start only when every pair has matched.
 """
 
 from __future__ import annotations
@@ -72,3 +73,20 @@ class MatchReporter:
             self._publisher.publish(conversions.match_report(report))
             self._last = report
             self._unchanged = 0
+
+
+class MatchReports:
+    """The latest ``/graph/matches`` report of every node (``matching``)."""
+
+    def __init__(self, node: Node) -> None:
+        self.latest: dict[str, MatchReport] = {}
+        self._log = node.get_logger()
+        node.create_subscription(DiagnosticStatus, topics.MATCHES, self._on_report, LATCHED)
+
+    def _on_report(self, message: DiagnosticStatus) -> None:
+        try:
+            report = conversions.match_report_from_message(message)
+        except conversions.MessageError as error:
+            self._log.warning(f"ignored: {error}")
+            return
+        self.latest[report.node] = report

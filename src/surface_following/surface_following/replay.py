@@ -28,7 +28,10 @@ Acknowledgements are not used for pacing: Fast DDS acknowledges on its heartbeat
 messages are delivered before it exits.
 
 ``--wait-subscriber TOPIC`` (repeatable: once per expected subscriber) holds the start until
-that many subscriptions matched the replay's publisher of ``TOPIC``.
+that many subscriptions matched the replay's publisher of ``TOPIC``. ``--wait-ready NODE``
+(repeatable) holds it until NODE has reported (``/graph/matches``) that its own readers
+matched the replay's writers too, and its other endpoints their counterparts: a reader
+that has not yet matched a writer drops what that writer sends.
 
 Exit codes: 0 done, 1 timed out waiting (subscribers, the followed topic), 2 bad input (not
 a bag, a truncated bag — ``bag repair`` rebuilds it —, ``metadata.yaml`` disagreeing with
@@ -66,8 +69,9 @@ from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 from rosgraph_msgs.msg import Clock
 
-from surface_following import bagio, dds_profile, inspect_tools
+from surface_following import bagio, dds_profile, inspect_tools, matching
 from surface_following.inspect_tools import InspectError, MessageTypeError
+from surface_following.match_report import MatchReports
 
 CLOCK_TOPIC = "/clock"
 DEFAULT_DEPTH = 1000
@@ -245,6 +249,7 @@ class ReplayPlan:
     generate_clock: bool
     clock_hz: float
     wait_subscribers: dict[str, int]  # published topic -> subscriptions to wait for
+    wait_ready: tuple[str, ...]  # nodes whose match reports must show every pair matched
     wait_timeout_s: float
     follow: str | None
     follow_type: str | None  # from the bag, when it holds the followed topic
@@ -274,6 +279,7 @@ class ReplayNode(Node):
         self._followed_ns: int | None = None
         self._followed_at = time.monotonic()
         self._follow_sub = None
+        self._reports = MatchReports(self) if plan.wait_ready else None
         if plan.follow is not None and plan.follow_type is not None:
             self._subscribe_follow(plan.follow_type, plan.follow_qos)
         self.published = 0
@@ -342,6 +348,10 @@ class ReplayNode(Node):
             ]
             if self._follow_sub is not None and self._follow_sub.get_publisher_count() < 1:
                 missing.append(f"a publisher of --follow {plan.follow}")
+            if self._reports is not None:
+                missing += matching.unmatched(
+                    self._reports.latest, plan.wait_ready, self._expected_matches(by_output)
+                )
             if not missing:
                 self._followed_at = time.monotonic()
                 return
@@ -351,6 +361,15 @@ class ReplayNode(Node):
                     EXIT_TIMEOUT,
                 )
             rclpy.spin_once(self, timeout_sec=0.05)
+
+    def _expected_matches(self, by_output: dict[str, Publisher]) -> dict[str, tuple[int, int]]:
+        """topic -> (publishers, subscribers) a reporting node must have matched: the
+        replay's own writers and its --follow reader (the replay does not report)."""
+        plan = self._plan
+        expected = {topic: (1, plan.wait_subscribers.get(topic, 0)) for topic in by_output}
+        if plan.follow is not None:
+            expected[plan.follow] = (1, 1)
+        return expected
 
     # play ------------------------------------------------------------------------------
 
@@ -465,6 +484,13 @@ def parser() -> argparse.ArgumentParser:
         help="before starting, wait for one more subscription on TOPIC (repeat per subscriber)",
     )
     p.add_argument(
+        "--wait-ready",
+        action="append",
+        default=[],
+        metavar="NODE",
+        help="before starting, wait until NODE reports all its endpoints matched (repeatable)",
+    )
+    p.add_argument(
         "--wait-timeout",
         type=_positive_float,
         default=30.0,
@@ -548,6 +574,7 @@ def make_plan(options: argparse.Namespace, topics: dict[str, BagTopic]) -> Repla
         generate_clock=generate_clock,
         clock_hz=options.clock_hz,
         wait_subscribers=dict(wait),
+        wait_ready=tuple(options.wait_ready),
         wait_timeout_s=options.wait_timeout,
         follow=follow,
         follow_type=recorded.type_name if recorded else None,
