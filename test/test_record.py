@@ -220,7 +220,7 @@ def test_custom_data_holds_version_parameters_and_user_pairs(recorded: RecordedR
     assert data["experiment"] == "test_record"
     assert data["surface_following.version"].startswith(surface_following.__version__)
     assert data[f"surface_following.params.{params.name}"] == params.read_text()
-    assert (recorded.bag / f"params_{params.name}").read_text() == params.read_text()
+    assert (recorded.bag / params.name).read_text() == params.read_text()
     assert data["surface_following.stamp_clock"] == "receive time, system time"
     assert data["surface_following.lost_messages"] == "0"
 
@@ -429,6 +429,15 @@ def test_custom_data_pairs_are_parsed_and_reserved_keys_refused() -> None:
         parse_custom_data(["novalue"])
     with pytest.raises(RecordError, match="reserved"):
         parse_custom_data(["surface_following.version=1"])
+
+
+@pytest.mark.parametrize("name", ["metadata.yaml", "run_0.mcap"])
+def test_parse_args_refuses_a_params_file_named_like_the_bags_own_files(
+    tmp_path: Path, name: str
+) -> None:
+    (tmp_path / name).write_text("{}")
+    with pytest.raises(RecordError, match=f"--params-file {name}: the bag's own files"):
+        parse_args(["--all", "-o", str(tmp_path / "b"), "--params-file", str(tmp_path / name)])
 
 
 def test_parse_args_refuses_a_missing_params_file(tmp_path: Path) -> None:

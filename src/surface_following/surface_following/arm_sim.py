@@ -49,7 +49,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
-from surface_following import actuator_safety, conversions, description, settings, topics
+from surface_following import actuator_safety, conversions, description, matching, settings, topics
 from surface_following.actuator_safety import (
     CommandCheck,
     CommandWatchdog,
@@ -57,6 +57,7 @@ from surface_following.actuator_safety import (
     SafetyCounters,
     SafetyReport,
 )
+from surface_following.match_report import MatchReports
 from surface_following.node_main import run_node
 from surface_following.parameters import declare_parameters
 from surface_following.plant import ArmPlant, StepResult
@@ -64,6 +65,7 @@ from surface_following.qos import LATCHED, LOCKSTEP
 from surface_following_core.trajectory import CdabcTrajectory
 
 MATCH_SETTLE_POLLS = 10  # x 50 ms
+WAIT_LOG_PERIOD_S = 5.0  # started by hand: what the start still waits for, this often
 RETRANSMIT_CHECK_S = 0.1  # wall-time poll of the retransmission and the watchdog [s]
 WATCHDOG_MAX_POLL_GAP_S = 0.5  # a longer gap between polls is a stall of arm_sim itself
 REJECT_LOG_PERIOD_S = 1.0  # at most one log line per rejection reason and second (wall)
@@ -120,6 +122,7 @@ class ArmSimNode(Node):
         self._safety = SafetyCounters()
         self._report = SafetyReport(SAFETY_REPORT_EVERY_STEPS)
         self._reject_log = LogThrottle(REJECT_LOG_PERIOD_S)
+        self._wait_log = LogThrottle(WAIT_LOG_PERIOD_S)
         self.retransmissions = 0
         self.stop_requested = False
         self.done = False
@@ -133,16 +136,23 @@ class ArmSimNode(Node):
         self._safety_publisher = self.create_publisher(DiagnosticArray, topics.ARM_SAFETY, LATCHED)
         self.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, LOCKSTEP)
         self.create_service(Trigger, topics.START_SERVICE, self._on_start)
+        # started by hand: the other nodes' reports say when every lockstep pair matched
+        self._reports = MatchReports(self) if self._start_when_matched else None
         self._match_timer = self.create_timer(0.05, self._start_if_matched)
         self._report_safety()
 
     def _start_if_matched(self) -> None:
-        """With ``start_when_matched``: start once the lockstep graph has been complete for
-        a settling period (discovery counts can run ahead of every pair's matching)."""
-        if not self._start_when_matched or self._step >= 0:
+        """With ``start_when_matched``: start once the four nodes' lockstep endpoints have
+        all been seen and reported matched (``matching``) for a settling period."""
+        if self._reports is None or self._step >= 0:
             return
-        if topics.missing_matches(self, topics.LOCKSTEP_MATCHES):
+        missing = topics.missing_matches(self, topics.LOCKSTEP_MATCHES) or matching.unmatched(
+            self._reports.latest, settings.NODE_NAMES, topics.LOCKSTEP_MATCHES
+        )
+        if missing:
             self._matched_polls = 0
+            if self._wait_log.event("waiting", time.monotonic()):
+                self.get_logger().info(f"waiting to start for: {'; '.join(missing)}")
             return
         self._matched_polls += 1
         if self._matched_polls >= MATCH_SETTLE_POLLS:

@@ -140,7 +140,6 @@ def run_one(
     print()
     if code != 0:
         raise ExperimentError(f"run {run.name}: the recorder exited with code {code}")
-    (run_dir / SIDECAR).write_text(run_params.read_text())
     wall = time.monotonic() - started
     return {
         "run": run.name,

@@ -22,7 +22,8 @@ sequence numbers (messages that never reached the recorder) are logged and store
 The run's software version (``surface_following.__version__`` and ``git describe`` when
 available), the command line, the stamp clock, ``--custom-data KEY=VALUE`` pairs and the
 text of each ``--params-file`` are stored in ``custom_data``; each parameter file is also
-copied into the bag directory as ``params_<name>``.
+copied into the bag directory under its own name when the recording starts (so
+``experiment``'s ``params.yaml`` is there even if the recorder is killed).
 """
 
 from __future__ import annotations
@@ -194,6 +195,11 @@ def parse_args(argv: Sequence[str]) -> RecordOptions:
     names = [p.name for p in namespace.params_file]
     if len(set(names)) != len(names):
         raise RecordError(f"--params-file names must differ, got {names}")
+    for name in names:
+        if name == "metadata.yaml" or name.endswith(".mcap"):
+            raise RecordError(
+                f"--params-file {name}: the bag's own files have that name; rename the file"
+            )
     return RecordOptions(
         output=output,
         topics=[t if t.startswith("/") else f"/{t}" for t in namespace.topics],
@@ -350,7 +356,7 @@ class RecorderNode(Node):
         self._bag = BagWriter(options.output, custom_data=run_custom_data(options, argv, sim_time))
         self._bag.open()
         for path in options.params_files:
-            (options.output / f"params_{path.name}").write_bytes(path.read_bytes())
+            (options.output / path.name).write_bytes(path.read_bytes())
         self._buffer: list[tuple[int, int, bytes]] = []
         self._recorded: list[_Recorded] = []
         self._names: set[str] = set()
