@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import subprocess
 import threading
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from graph_probe import TOPIC_TYPES, Capture, run_graph
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
+from recording import wait_until
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 from rosbags.interfaces import QosTime as RosbagsTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -31,6 +31,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from surface_following import bringup, conversions, topics
 from surface_following.inspect_tools import type_name_of
+from surface_following.match_report import MatchReporter
 
 # One short CDABC cycle that still lands on a 5 mm closer wall (~2.6 s of sim time).
 SHORT_RUN = [
@@ -44,6 +45,7 @@ SHORT_RUN = [
     "ab_duration_s:=0.6",
     "bc_duration_s:=0.4",
 ]
+PROBE_NAME = "replay_probe"
 RAW_INPUTS = (topics.CLOCK, topics.JOINT_STATES, topics.FT_RAW, topics.FT_TEMPERATURE)
 # rmw's "infinite" duration, as Jazzy's recorder writes it into offered_qos_profiles
 INFINITE = RosbagsTime(sec=9223372036, nsec=854775807)
@@ -197,12 +199,13 @@ class Probe:
         self._context = rclpy.Context()
         rclpy.init(context=self._context, args=[])
         self.node = rclpy.create_node(
-            "replay_probe", context=self._context, start_parameter_services=False
+            PROBE_NAME, context=self._context, start_parameter_services=False
         )
         for topic, (message_type, qos) in subscriptions.items():
             self.node.create_subscription(
                 message_type, topic, self.payloads[topic].append, qos, raw=True
             )
+        MatchReporter(self.node)  # a replay --wait-ready PROBE_NAME counts its readers too
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self._stop = threading.Event()
@@ -222,12 +225,7 @@ class Probe:
             self._executor.spin_once(timeout_sec=0.05)
 
     def wait_for(self, condition, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while not condition():
-            if time.monotonic() > deadline:
-                return False
-            time.sleep(0.05)
-        return True
+        return wait_until(condition, timeout_s, poll_s=0.05)
 
     def statuses(self) -> list[conversions.SupervisorStatus]:
         return [

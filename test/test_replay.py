@@ -19,6 +19,7 @@ import pytest
 from geometry_msgs.msg import PointStamped
 from rclpy.qos import QoSDurabilityPolicy, QoSReliabilityPolicy
 from replay_fixtures import (
+    PROBE_NAME,
     RAW_INPUTS,
     SHORT_RUN,
     Probe,
@@ -41,7 +42,7 @@ WAIT_FOR_NODES = [
     *("--wait-subscriber", topics.JOINT_STATES) * 2,
     *("--wait-subscriber", topics.FT_RAW),
     *("--wait-subscriber", topics.FT_TEMPERATURE),
-    *(argument for node in NODES for argument in ("--wait-ready", node)),
+    *(argument for node in (*NODES, PROBE_NAME) for argument in ("--wait-ready", node)),
 ]
 
 

@@ -143,7 +143,8 @@ class ArmSimNode(Node):
 
     def _start_if_matched(self) -> None:
         """With ``start_when_matched``: start once the four nodes' lockstep endpoints have
-        all been seen and reported matched (``matching``) for a settling period."""
+        been seen and every reporter's endpoints (the four nodes', a recorder's started
+        before) have matched (``matching``), for a settling period."""
         if self._reports is None or self._step >= 0:
             return
         missing = topics.missing_matches(self, topics.LOCKSTEP_MATCHES) or matching.unmatched(

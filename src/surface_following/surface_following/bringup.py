@@ -30,7 +30,7 @@ from std_srvs.srv import Trigger
 
 from surface_following import conversions, dds_profile, matching, settings, topics
 from surface_following.isolation import claim_domain_id
-from surface_following.match_report import MatchReports
+from surface_following.match_report import MatchReporter, MatchReports
 from surface_following.parameters import ParameterError, ParameterSpec
 from surface_following.procstats import ProcHistory, mapped_shm, remove_unmapped
 
@@ -212,13 +212,16 @@ def run_graph(
         sim_time_ns[0] = conversions.from_time(message.clock)
 
     node.create_subscription(Clock, topics.CLOCK, on_clock, PROGRESS)
-    reports = MatchReports(node)
+    # bringup's own readers (the /clock progress) count like any reporter's
+    reports = MatchReports(node, own=MatchReporter(node))
     required = [*(c.name for c in everyone), *reporters]
     try:
         deadline = time.monotonic() + match_timeout_s
         while missing := (
             topics.missing_matches(node, expected)
-            or matching.unmatched(reports.latest, required, expected)
+            or matching.unmatched(
+                reports.latest, required, expected, reports.discovered(expected, required)
+            )
         ):
             if (dead := first_dead(everyone)) is not None:
                 raise failure(dead)

@@ -6,6 +6,7 @@ Times are integer nanoseconds of sim time; arrays are numpy float arrays in SI u
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,9 @@ JOINT_NAMES = ("joint1", "joint2")
 BASE_FRAME = "base_link"
 SENSOR_FRAME = "ft_sensor_link"
 NS_PER_S = 1_000_000_000
+
+
+DIGITS = re.compile("[0-9]+")
 
 
 class MessageError(ValueError):
@@ -236,7 +240,7 @@ def match_report_from_message(message: DiagnosticStatus) -> MatchReport:
     endpoints = []
     for entry in message.values:
         kind, _, topic = entry.key.partition(" ")
-        if kind not in KINDS or not topic.startswith("/") or not entry.value.isdigit():
+        if kind not in KINDS or not topic.startswith("/") or not DIGITS.fullmatch(entry.value):
             raise MessageError(
                 f"match report of {message.name!r}: bad entry {entry.key!r}: {entry.value!r}"
             )

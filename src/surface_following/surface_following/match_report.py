@@ -1,28 +1,41 @@
-"""A node's report of its matched endpoints on ``/graph/matches`` (see ``matching``).
+"""A node's report of its matched endpoints on ``/_graph/matches`` (see ``matching``).
 
-Every node started through ``node_main.run_node``, the recorder and the test probes carry
-a `MatchReporter`; ``bringup`` and ``replay --wait-ready`` read the reports (`MatchReports`)
-and start only when every pair has matched.
+Every node started through ``node_main.run_node``, the recorder, ``bringup``, ``replay`` and
+the test probes carry a `MatchReporter`; ``bringup``, ``replay --wait-ready`` and an
+``arm_sim`` started by hand read the reports (`MatchReports`) and start only when every
+pair has matched. (The topic is hidden: ``record --all`` leaves it out.)
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterable
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from surface_following import conversions, topics
-from surface_following.matching import Endpoint, MatchReport
+from surface_following.matching import Endpoint, Kind, MatchReport
 from surface_following.qos import LATCHED
 
 # rclpy's own topics and the report itself: nobody waits for their matches
 NOT_REPORTED = frozenset({"/rosout", "/parameter_events", topics.MATCHES})
 REPORT_PERIOD_S = 0.05
-# Also published unchanged this often: a transient-local sample does not always reach a
-# late-joining reader (seen here: bringup waited 30 s for one node's report, 1 run in ~10).
+# Also published unchanged this often, so that a report lost on the way is replaced and a
+# reporter that has gone can be told from one that is quiet.
 REPEAT_AFTER_S = 0.5
+# A report older than this is from a process that has gone (or stalled): it does not count.
+REPORT_EXPIRY_S = 4 * REPEAT_AFTER_S
+# Every writer's latest report, kept until taken: a depth of 1 on this keyless topic would
+# let one node's report overwrite another's before the callback took it.
+READER_QOS = QoSProfile(
+    history=LATCHED.history,
+    depth=100,
+    reliability=LATCHED.reliability,
+    durability=LATCHED.durability,
+)
 
 
 class MatchReporter:
@@ -76,17 +89,48 @@ class MatchReporter:
 
 
 class MatchReports:
-    """The latest ``/graph/matches`` report of every node (``matching``)."""
+    """The latest, unexpired ``/_graph/matches`` report of every node (``matching``), with
+    ``own``'s report of this node itself (its readers count like anyone's)."""
 
-    def __init__(self, node: Node) -> None:
-        self.latest: dict[str, MatchReport] = {}
-        self._log = node.get_logger()
-        node.create_subscription(DiagnosticStatus, topics.MATCHES, self._on_report, LATCHED)
+    def __init__(self, node: Node, own: MatchReporter | None = None) -> None:
+        self._node = node
+        self._own = own
+        self._received: dict[str, tuple[float, MatchReport]] = {}
+        node.create_subscription(DiagnosticStatus, topics.MATCHES, self._on_report, READER_QOS)
+
+    @property
+    def latest(self) -> dict[str, MatchReport]:
+        now = time.monotonic()
+        reports = {
+            name: report
+            for name, (arrived, report) in self._received.items()
+            if now - arrived <= REPORT_EXPIRY_S
+        }
+        if self._own is not None:
+            report = self._own.current()
+            reports[report.node] = report
+        return reports
+
+    def discovered(
+        self, topic_names: Iterable[str], nodes: Iterable[str]
+    ) -> list[tuple[str, str, Kind]]:
+        """``(node, topic, kind)`` of every endpoint of ``nodes`` on ``topic_names`` that
+        this node's discovery shows (a report must hold each of them)."""
+        wanted = set(nodes)
+        found: list[tuple[str, str, Kind]] = []
+        for topic in topic_names:
+            for info in self._node.get_publishers_info_by_topic(topic):
+                if info.node_name in wanted:
+                    found.append((info.node_name, topic, "pub"))
+            for info in self._node.get_subscriptions_info_by_topic(topic):
+                if info.node_name in wanted:
+                    found.append((info.node_name, topic, "sub"))
+        return found
 
     def _on_report(self, message: DiagnosticStatus) -> None:
         try:
             report = conversions.match_report_from_message(message)
         except conversions.MessageError as error:
-            self._log.warning(f"ignored: {error}")
+            self._node.get_logger().warning(f"ignored: {error}")
             return
-        self.latest[report.node] = report
+        self._received[report.node] = (time.monotonic(), report)

@@ -6,13 +6,12 @@ matched each other, which under load can take a Fast DDS announcement period (se
 longer than another participant's discovery: a run started on discovery counts alone gave
 a probe nothing of ``arm_sim``'s first 862 ms (measured in CI). So each process reports, for
 each of its endpoints, how many counterparts it has matched (``match_report.MatchReporter``
-on ``/graph/matches``), and the run starts only when every reported endpoint has matched
+on ``/_graph/matches``), and the run starts only when every reported endpoint has matched
 every counterpart the run expects or the reports hold. ROS-free.
 """
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal
@@ -44,31 +43,40 @@ def unmatched(
     reports: Mapping[str, MatchReport],
     required: Iterable[str],
     expected: Mapping[str, tuple[int, int]] | None = None,
+    discovered: Iterable[tuple[str, str, Kind]] = (),
 ) -> list[str]:
     """What still keeps the graph from starting: missing reports, unmatched endpoints.
 
     ``reports``: the latest report of each node; ``required``: nodes whose report must be
-    there; ``expected``: topic -> (publishers, subscribers) the run needs at least.
-    Every reported endpoint must have matched as many counterparts as ``expected`` names
-    and as the reports hold (a reported, not yet created subscription counts too, so a
-    writer cannot start before a recorder has even subscribed). Endpoints only seen in
-    discovery do not count: a SIGKILLed process's stay there until its lease runs out.
+    there; ``expected``: topic -> (publishers, subscribers) the run needs at least;
+    ``discovered``: ``(node, topic, kind)`` endpoints that discovery shows for reporting
+    nodes, each of which their report must hold (a recorder's report can lag behind its
+    new subscriptions). Every reported endpoint must have matched as many counterparts as
+    ``expected`` names and as the reports hold (a reported, not yet created subscription
+    counts too, so a writer cannot start before a recorder has even subscribed). Endpoints
+    only seen in discovery are not counted: a SIGKILLed process's stay there until its
+    lease runs out.
     """
     expected = expected or {}
     missing = [f"no match report from {name}" for name in required if name not in reports]
-    reported = Counter(
-        (endpoint.topic, endpoint.kind)
-        for report in reports.values()
-        for endpoint in report.endpoints
-    )
+    holders: dict[tuple[str, Kind], list[str]] = {}
     for report in reports.values():
         for endpoint in report.endpoints:
+            holders.setdefault((endpoint.topic, endpoint.kind), []).append(report.node)
+    for node, topic, kind in dict.fromkeys(discovered):
+        if node in reports and node not in holders.get((topic, kind), []):
+            missing.append(f"{node} {kind} {topic}: discovered, not yet in its report")
+    for report in reports.values():
+        for endpoint in report.endpoints:
+            other = OTHER[endpoint.kind]
             counts = expected.get(endpoint.topic, (0, 0))
             floor = counts[1] if endpoint.kind == "pub" else counts[0]
-            needed = max(floor, reported[(endpoint.topic, OTHER[endpoint.kind])])
+            counterparts = holders.get((endpoint.topic, other), [])
+            needed = max(floor, len(counterparts))
             if endpoint.matched < needed:
+                reported = f"{other}s reported by {', '.join(sorted(counterparts)) or 'nobody'}"
                 missing.append(
                     f"{report.node} {endpoint.kind} {endpoint.topic}: "
-                    f"matched {endpoint.matched}/{needed}"
+                    f"matched {endpoint.matched}/{needed} ({reported})"
                 )
     return missing

@@ -29,7 +29,7 @@ messages are delivered before it exits.
 
 ``--wait-subscriber TOPIC`` (repeatable: once per expected subscriber) holds the start until
 that many subscriptions matched the replay's publisher of ``TOPIC``. ``--wait-ready NODE``
-(repeatable) holds it until NODE has reported (``/graph/matches``) that its own readers
+(repeatable) holds it until NODE has reported (``/_graph/matches``) that its own readers
 matched the replay's writers too, and its other endpoints their counterparts: a reader
 that has not yet matched a writer drops what that writer sends.
 
@@ -71,7 +71,7 @@ from rosgraph_msgs.msg import Clock
 
 from surface_following import bagio, dds_profile, inspect_tools, matching
 from surface_following.inspect_tools import InspectError, MessageTypeError
-from surface_following.match_report import MatchReports
+from surface_following.match_report import MatchReporter, MatchReports
 
 CLOCK_TOPIC = "/clock"
 DEFAULT_DEPTH = 1000
@@ -279,7 +279,8 @@ class ReplayNode(Node):
         self._followed_ns: int | None = None
         self._followed_at = time.monotonic()
         self._follow_sub = None
-        self._reports = MatchReports(self) if plan.wait_ready else None
+        # with --wait-ready the replay reports too, so that its --follow reader counts
+        self._reports = MatchReports(self, own=MatchReporter(self)) if plan.wait_ready else None
         if plan.follow is not None and plan.follow_type is not None:
             self._subscribe_follow(plan.follow_type, plan.follow_qos)
         self.published = 0
@@ -349,8 +350,10 @@ class ReplayNode(Node):
             if self._follow_sub is not None and self._follow_sub.get_publisher_count() < 1:
                 missing.append(f"a publisher of --follow {plan.follow}")
             if self._reports is not None:
+                expected = self._expected_matches(by_output)
+                discovered = self._reports.discovered(expected, plan.wait_ready)
                 missing += matching.unmatched(
-                    self._reports.latest, plan.wait_ready, self._expected_matches(by_output)
+                    self._reports.latest, plan.wait_ready, expected, discovered
                 )
             if not missing:
                 self._followed_at = time.monotonic()

@@ -19,4 +19,4 @@ TRUE_TIP = "/arm_sim/tip"
 ARM_SAFETY = "/arm_sim/safety"
 START_SERVICE = "/arm_sim/start"
 # every process of a run reports its matched endpoints here (matching.py)
-MATCHES = "/graph/matches"
+MATCHES = "/_graph/matches"  # hidden: infrastructure, not data
