@@ -39,6 +39,8 @@ from rclpy.qos import (
 )
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
+from surface_following.match_report import MatchReporter
+
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -506,6 +508,7 @@ def echo_main(args: list[str] | None = None) -> int:
             printed += 1
 
         node.create_subscription(cls, topic, on_message, reader_qos(row.publishers, ECHO_DEPTH))
+        MatchReporter(node)  # a run that starts meanwhile waits for this reader to match
         deadline = None if options.max_wait is None else time.monotonic() + options.max_wait
         while limit is None or printed < limit:
             if deadline is not None and time.monotonic() >= deadline:
@@ -593,6 +596,7 @@ def hz_main(args: list[str] | None = None) -> int:
         node.create_subscription(
             cls, topic, on_message, reader_qos(row.publishers, HZ_DEPTH), raw=True
         )
+        MatchReporter(node)
         start = time.monotonic()
         next_report = start + 1.0
         reported = 0
