@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from recording import wait_until
+from spinner import Spinner
 from std_msgs.msg import String
 
 from surface_following.match_report import REPORT_EXPIRY_S, MatchReporter, MatchReports
@@ -18,33 +15,6 @@ from surface_following.matching import Endpoint
 from surface_following.qos import LOCKSTEP
 
 TOPIC = "/match_report_test/data"
-
-
-class Spinner:
-    """One context, its nodes spun in a thread."""
-
-    def __init__(self) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, args=[])
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def node(self, name: str) -> Node:
-        node = rclpy.create_node(name, context=self.context, start_parameter_services=False)
-        self.executor.add_node(node)
-        return node
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture
@@ -88,10 +58,11 @@ def test_the_report_of_a_node_that_has_gone_expires(spinner) -> None:
     assert wait_until(lambda: {"stays", "leaves"} <= set(reader.latest), 20.0)
     spinner.executor.remove_node(leaves)
     leaves.destroy_node()
-    gone = time.monotonic()
+    time.sleep(0.3)  # a report still on its way arrives
+    last = reader.received_at("leaves")
     assert wait_until(lambda: "leaves" not in reader.latest, timeout_s=REPORT_EXPIRY_S + 5.0)
-    # not dropped at the first missed repeat (0.5 s): timer jitter under load is allowed for
-    assert time.monotonic() - gone >= REPORT_EXPIRY_S / 2
+    # dropped only once its last report is REPORT_EXPIRY_S old, not at a missed repeat
+    assert time.monotonic() - last >= REPORT_EXPIRY_S
     assert "stays" in reader.latest  # repeated every REPEAT_AFTER_S, so never stale
 
 

@@ -12,13 +12,11 @@ from __future__ import annotations
 
 import os
 import subprocess
-import threading
 import time
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from recording import SHORT_RUN, servo_steps
 from sensor_msgs.msg import JointState
+from spinner import Spinner
 
 from surface_following import conversions, topics
 from surface_following.bringup import executable
@@ -30,21 +28,10 @@ SUBSCRIBE_AFTER_S = 2.0  # after the graph formed: a run not held back would be 
 
 
 def test_bringup_holds_the_start_until_a_late_subscriber_has_matched(tmp_path) -> None:
-    context = rclpy.Context()
-    rclpy.init(context=context, args=[])
-    node = rclpy.create_node(PROBE_NAME, context=context, start_parameter_services=False)
+    spinner = Spinner()
+    node = spinner.node(PROBE_NAME)
     pending = [topics.JOINT_STATES]
     MatchReporter(node, pending=lambda: pending)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.02)
-
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
     command = [str(executable("bringup")), "--domain-id", os.environ["ROS_DOMAIN_ID"]]
     command += ["--log-dir", str(tmp_path), "--wait-ready", PROBE_NAME]
     for override in SHORT_RUN:
@@ -75,11 +62,7 @@ def test_bringup_holds_the_start_until_a_late_subscriber_has_matched(tmp_path) -
         if bringup.poll() is None:
             bringup.kill()
             bringup.wait()
-        stop.set()
-        thread.join(timeout=5.0)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        spinner.close()
     stamps = sorted({conversions.from_time(m.header.stamp) for m in received})
     assert stamps[0] == 0  # the run's first step, though the probe subscribed late
     assert len(stamps) == steps

@@ -49,7 +49,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
-from surface_following import actuator_safety, conversions, description, matching, settings, topics
+from surface_following import actuator_safety, conversions, description, settings, topics
 from surface_following.actuator_safety import (
     CommandCheck,
     CommandWatchdog,
@@ -147,8 +147,8 @@ class ArmSimNode(Node):
         before) have matched (``matching``), for a settling period."""
         if self._reports is None or self._step >= 0:
             return
-        missing = topics.missing_matches(self, topics.LOCKSTEP_MATCHES) or matching.unmatched(
-            self._reports.latest, settings.NODE_NAMES, topics.LOCKSTEP_MATCHES
+        missing = topics.missing_matches(self, topics.LOCKSTEP_MATCHES) or self._reports.missing(
+            settings.NODE_NAMES, topics.LOCKSTEP_MATCHES
         )
         if missing:
             self._matched_polls = 0

@@ -28,7 +28,7 @@ from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from surface_following import conversions, dds_profile, matching, settings, topics
+from surface_following import conversions, dds_profile, settings, topics
 from surface_following.isolation import claim_domain_id
 from surface_following.match_report import MatchReporter, MatchReports
 from surface_following.parameters import ParameterError, ParameterSpec
@@ -218,10 +218,7 @@ def run_graph(
     try:
         deadline = time.monotonic() + match_timeout_s
         while missing := (
-            topics.missing_matches(node, expected)
-            or matching.unmatched(
-                reports.latest, required, expected, reports.discovered(expected, required)
-            )
+            topics.missing_matches(node, expected) or reports.missing(required, expected)
         ):
             if (dead := first_dead(everyone)) is not None:
                 raise failure(dead)

@@ -9,14 +9,14 @@ pair has matched. (The topic is hidden: ``record --all`` leaves it out.)
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from surface_following import conversions, topics
+from surface_following import conversions, matching, topics
 from surface_following.matching import Endpoint, Kind, MatchReport
 from surface_following.qos import LATCHED
 
@@ -110,6 +110,20 @@ class MatchReports:
             report = self._own.current()
             reports[report.node] = report
         return reports
+
+    def missing(
+        self, required: Sequence[str], expected: Mapping[str, tuple[int, int]]
+    ) -> list[str]:
+        """What keeps a start waiting: ``matching.unmatched`` over the latest reports, with
+        the endpoints this node's discovery shows for ``required`` on ``expected``'s topics."""
+        return matching.unmatched(
+            self.latest, required, expected, self.discovered(expected, required)
+        )
+
+    def received_at(self, node: str) -> float | None:
+        """When ``node``'s latest report arrived (``time.monotonic``), expired or not."""
+        entry = self._received.get(node)
+        return None if entry is None else entry[0]
 
     def discovered(
         self, topic_names: Iterable[str], nodes: Iterable[str]

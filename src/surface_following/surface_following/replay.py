@@ -69,7 +69,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 from rosgraph_msgs.msg import Clock
 
-from surface_following import bagio, dds_profile, inspect_tools, matching
+from surface_following import bagio, dds_profile, inspect_tools
 from surface_following.inspect_tools import InspectError, MessageTypeError
 from surface_following.match_report import MatchReporter, MatchReports
 
@@ -350,10 +350,8 @@ class ReplayNode(Node):
             if self._follow_sub is not None and self._follow_sub.get_publisher_count() < 1:
                 missing.append(f"a publisher of --follow {plan.follow}")
             if self._reports is not None:
-                expected = self._expected_matches(by_output)
-                discovered = self._reports.discovered(expected, plan.wait_ready)
-                missing += matching.unmatched(
-                    self._reports.latest, plan.wait_ready, expected, discovered
+                missing += self._reports.missing(
+                    plan.wait_ready, self._expected_matches(by_output)
                 )
             if not missing:
                 self._followed_at = time.monotonic()
@@ -366,8 +364,8 @@ class ReplayNode(Node):
             rclpy.spin_once(self, timeout_sec=0.05)
 
     def _expected_matches(self, by_output: dict[str, Publisher]) -> dict[str, tuple[int, int]]:
-        """topic -> (publishers, subscribers) a reporting node must have matched: the
-        replay's own writers and its --follow reader (the replay does not report)."""
+        """topic -> (publishers, subscribers) a reporting node must have matched at least:
+        the replay's own writers (with --wait-subscriber's counts) and its --follow reader."""
         plan = self._plan
         expected = {topic: (1, plan.wait_subscribers.get(topic, 0)) for topic in by_output}
         if plan.follow is not None:

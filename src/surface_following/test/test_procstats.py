@@ -40,7 +40,6 @@ def test_growth_is_the_slope_of_the_second_half() -> None:
     assert procstats.rss_growth_mb_per_min([(0.0, 1), (1.0, 2)]) is None
 
 
-@pytest.mark.skipif(not SHM.is_dir(), reason="no /dev/shm")
 def test_only_unmapped_fast_dds_files_are_removed() -> None:
     tag = f"sftest_{os.getpid()}"
     unmapped = SHM / f"fastrtps_{tag}_a"
@@ -61,7 +60,6 @@ def test_only_unmapped_fast_dds_files_are_removed() -> None:
             path.unlink(missing_ok=True)
 
 
-@pytest.mark.skipif(not SHM.is_dir(), reason="no /dev/shm")
 def test_a_mapping_of_a_deleted_file_does_not_keep_a_new_file_of_that_name() -> None:
     reused = SHM / f"fastrtps_sftest_{os.getpid()}_port"
     reused.write_bytes(b"\0" * 4096)
