@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 
 from surface_following import conversions, topics
@@ -25,6 +26,7 @@ from surface_following.match_report import MatchReporter
 
 TOPIC_TYPES = {topic: message_type for topic, (message_type, _) in topics.GRAPH.items()}
 PROBE_NAME = "graph_probe"
+PROBE_DEPTH = 20_000
 LATCHED_TOPICS = {topics.PHASE, topics.WALL_ESTIMATE, topics.ARM_SAFETY}
 
 
@@ -70,6 +72,18 @@ class Capture:
         return stamps, np.array([list(m.effort) for m in messages])
 
 
+def probe_qos(topic: str) -> QoSProfile:
+    """The graph's QoS for ``topic``, with a reader deep enough to hold a whole short run
+    (a probe that falls behind must not lose the oldest messages)."""
+    qos = topics.GRAPH[topic][1]
+    return QoSProfile(
+        history=qos.history,
+        depth=PROBE_DEPTH,
+        reliability=qos.reliability,
+        durability=qos.durability,
+    )
+
+
 def run_graph(overrides: list[str], timeout_s: float = 600.0) -> Capture:
     """Run `bringup` with ``-p`` overrides while a probe captures every topic."""
     capture = Capture(payloads={topic: [] for topic in TOPIC_TYPES})
@@ -77,9 +91,10 @@ def run_graph(overrides: list[str], timeout_s: float = 600.0) -> Capture:
     rclpy.init(context=context, args=[])
     node = rclpy.create_node(PROBE_NAME, context=context, start_parameter_services=False)
     for topic, message_type in TOPIC_TYPES.items():
-        qos = topics.GRAPH[topic][1]
+        # deep readers: a latched topic's depth of 1 would let "running" replace "waiting"
+        # before the probe's thread took it
         node.create_subscription(
-            message_type, topic, capture.payloads[topic].append, qos, raw=True
+            message_type, topic, capture.payloads[topic].append, probe_qos(topic), raw=True
         )
     MatchReporter(node)  # bringup waits until the probe's readers have matched (--wait-ready)
     executor = EventsExecutor(context=context)  # keeps up with the graph under load

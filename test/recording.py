@@ -23,12 +23,11 @@ from pathlib import Path
 
 import rclpy
 import yaml
-from graph_probe import LATCHED_TOPICS, TOPIC_TYPES, Capture
+from graph_probe import LATCHED_TOPICS, TOPIC_TYPES, Capture, probe_qos
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile
 
 from surface_following import description, inprocess, settings, topics
 from surface_following.bringup import EXPECTED_MATCHES, executable, parse_override
@@ -46,7 +45,6 @@ SHORT_RUN = [
     "bc_duration_s:=0.4",
     "tail_s:=0.1",
 ]
-PROBE_DEPTH = 20_000
 PROBE_NAME = "record_probe"
 RECORDER_NAME = "record"  # the recorder's node name: bringup waits for its match report
 RUN_TIMEOUT_S = 600.0  # the short run takes 20-60 s of wall time on the 2-core machine
@@ -84,18 +82,6 @@ def stop_recorder(process: subprocess.Popen, sig: int = signal.SIGINT) -> int:
     """Signal the recorder and wait until it closed the bag; returns its exit code."""
     process.send_signal(sig)
     return process.wait(timeout=120.0)
-
-
-def probe_qos(topic: str) -> QoSProfile:
-    """The graph's QoS for ``topic``, with a reader deep enough to hold a whole short run
-    (a probe that falls behind must not lose the oldest messages)."""
-    qos = topics.GRAPH[topic][1]
-    return QoSProfile(
-        history=qos.history,
-        depth=PROBE_DEPTH,
-        reliability=qos.reliability,
-        durability=qos.durability,
-    )
 
 
 def sim_time_nodes() -> int:

@@ -44,6 +44,7 @@ import numpy as np
 import rclpy.signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
@@ -65,6 +66,7 @@ from surface_following.qos import LATCHED, LOCKSTEP
 from surface_following_core.trajectory import CdabcTrajectory
 
 MATCH_SETTLE_POLLS = 10  # x 50 ms
+LATCHED_ACK_WAIT = Duration(seconds=1.0)  # at start, for the safety topic's 'waiting'
 WAIT_LOG_PERIOD_S = 5.0  # started by hand: what the start still waits for, this often
 RETRANSMIT_CHECK_S = 0.1  # wall-time poll of the retransmission and the watchdog [s]
 WATCHDOG_MAX_POLL_GAP_S = 0.5  # a longer gap between polls is a stall of arm_sim itself
@@ -168,6 +170,10 @@ class ArmSimNode(Node):
 
     def _begin(self) -> None:
         self._match_timer.cancel()
+        # Every matched reader gets the latched "waiting" before "running" replaces it
+        # (depth 1): a late-joiner's history sample is sent after the match, not at it.
+        if not self._safety_publisher.wait_for_all_acked(LATCHED_ACK_WAIT):
+            self.get_logger().warning("a reader of the safety topic did not acknowledge 'waiting'")
         self._step = 0
         self._safety.state = "running"
         self.get_logger().info(f"run starts: {self._last_step} servo steps")
