@@ -29,8 +29,9 @@ from graph_probe import Capture, run_graph
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from surface_following import bringup, conversions, inprocess, topics
-from surface_following.runs import TruncatedBagError, load_run
+from surface_following.bags.runs import TruncatedBagError, load_run
+from surface_following.graph import conversions, topics
+from surface_following.run import bringup, inprocess
 
 PARAMS_KEY = "surface_following/params"
 

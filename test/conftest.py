@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from surface_following.isolation import claim_domain_id
+from surface_following.run.isolation import claim_domain_id
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -26,9 +26,9 @@ from graph_probe import LATCHED_TOPICS, PROBE_NAME, TOPIC_TYPES, Capture, probe_
 from rclpy.experimental import EventsExecutor
 from rclpy.serialization import deserialize_message
 
-from surface_following import conversions, topics
-from surface_following.bringup import NODES, executable
-from surface_following.match_report import MatchReporter
+from surface_following.graph import conversions, topics
+from surface_following.graph.match_report import MatchReporter
+from surface_following.run.bringup import NODES, executable
 
 
 @dataclass(frozen=True)

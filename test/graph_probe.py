@@ -20,9 +20,9 @@ from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 
-from surface_following import conversions, topics
-from surface_following.bringup import executable
-from surface_following.match_report import MatchReporter
+from surface_following.graph import conversions, topics
+from surface_following.graph.match_report import MatchReporter
+from surface_following.run.bringup import executable
 
 TOPIC_TYPES = {topic: message_type for topic, (message_type, _) in topics.GRAPH.items()}
 PROBE_NAME = "graph_probe"

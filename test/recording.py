@@ -1,6 +1,6 @@
 """Run the real graph through `bringup` while `record` writes a bag (and a probe listens).
 
-The recorder runs as its own process (``python -m surface_following.record --all``); the
+The recorder runs as its own process (``python -m surface_following.cli.record --all``); the
 probe is graph_probe's capture, in the test process. `bringup` waits for both (one
 ``--wait-subscriber`` per subscriber and topic) before it starts the run, so neither misses
 a message. A killed recording is read back with the `mcap` library only (complete chunks;
@@ -29,9 +29,12 @@ from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rclpy.executors import SingleThreadedExecutor
 
-from surface_following import description, inprocess, settings, topics
-from surface_following.bringup import EXPECTED_MATCHES, executable, parse_override
-from surface_following.match_report import MatchReporter
+from surface_following.graph import topics
+from surface_following.graph.match_report import MatchReporter
+from surface_following.params import settings
+from surface_following.run import inprocess
+from surface_following.run.bringup import EXPECTED_MATCHES, executable, parse_override
+from surface_following.sim import description
 from surface_following_core.trajectory import CdabcTrajectory
 
 # One short CDABC cycle (≈ 2.2 s simulated).
@@ -70,7 +73,15 @@ def run_values(overrides: Sequence[str]) -> dict:
 
 def start_recorder(bag: Path, log_path: Path, extra: Sequence[str] = ()) -> subprocess.Popen:
     """``record --all -o bag`` as a separate process, its output in ``log_path``."""
-    command = [sys.executable, "-m", "surface_following.record", "--all", "-o", str(bag), *extra]
+    command = [
+        sys.executable,
+        "-m",
+        "surface_following.cli.record",
+        "--all",
+        "-o",
+        str(bag),
+        *extra,
+    ]
     log = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - the child owns it
     try:
         return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)

@@ -29,9 +29,10 @@ from rosbags.interfaces import QosTime as RosbagsTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from surface_following import bringup, conversions, topics
-from surface_following.inspect_tools import type_name_of
-from surface_following.match_report import MatchReporter
+from surface_following.cli.inspect_tools import type_name_of
+from surface_following.graph import conversions, topics
+from surface_following.graph.match_report import MatchReporter
+from surface_following.run import bringup
 
 # One short CDABC cycle that still lands on a 5 mm closer wall (~2.6 s of sim time).
 # Machinery tests (bags, recording, replay, report) run one short cycle on the soft 15 kN/m

@@ -24,9 +24,9 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from surface_following import conversions, topics
-from surface_following.actuator_safety import brake_torque
-from surface_following.bringup import default_params_file, executable
+from surface_following.graph import conversions, topics
+from surface_following.run.bringup import default_params_file, executable
+from surface_following.sim.actuator_safety import brake_torque
 
 MS = 1_000_000
 DAMPING = (50.0, 5.0)  # config/paper.yaml: brake_damping_nms_per_rad

@@ -23,10 +23,13 @@ import pytest
 import yaml
 from rclpy.serialization import serialize_message
 
-from surface_following import bag as bag_cli
-from surface_following import bagio, replay, report, topics
-from surface_following.bringup import executable
-from surface_following.runs import PARAMS_KEY, REQUIRED_PARAMS, TOPIC_TYPES
+from surface_following.analysis import report
+from surface_following.bags import bagio
+from surface_following.bags.runs import PARAMS_KEY, REQUIRED_PARAMS, TOPIC_TYPES
+from surface_following.cli import bag as bag_cli
+from surface_following.cli import replay
+from surface_following.graph import topics
+from surface_following.run.bringup import executable
 
 EXIT = {"bag": 1, "report": 1, "replay": 2}
 PARAMS = {

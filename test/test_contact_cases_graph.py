@@ -6,7 +6,7 @@ estimate is kept, the reason and the counter ``unplanned_contacts`` are on
 ``/phase_supervisor/status``); an impact while approaching starts a TRANSITION that bounces
 may prolong but never send back to FREE. Each case runs the four nodes through `bringup`
 with a probe; the configurations were found on the in-process engine
-(`surface_following.inprocess.run`, the same physics and stamp contract), and the comment
+(`surface_following.run.inprocess.run`, the same physics and stamp contract), and the comment
 on each says why it produces its case. The true contact force comes from the simulator
 (``/arm_sim/contact_wrench``), an independent witness of the bounces the supervisor sees
 through the F/T chain.
@@ -22,8 +22,8 @@ import pytest
 from graph_kill import StatusView, statuses
 from graph_probe import Capture, run_graph
 
-from surface_following import conversions, topics
-from surface_following.bringup import executable
+from surface_following.graph import conversions, topics
+from surface_following.run.bringup import executable
 
 PERIOD_NS = 1_000_000  # servo_rate_hz 1000 (config/paper.yaml)
 # The plant, the force safety and the gains every case below was found with

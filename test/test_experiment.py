@@ -15,8 +15,8 @@ import yaml
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 
-from surface_following import topics
-from surface_following.bringup import executable
+from surface_following.graph import topics
+from surface_following.run.bringup import executable
 
 SHORT = [
     "rest_s:=0.1",

@@ -15,7 +15,8 @@ from bag_fixtures import SHORT_RUN
 from diagnostic_msgs.msg import DiagnosticStatus
 from graph_probe import run_graph
 
-from surface_following import conversions, inprocess, topics
+from surface_following.graph import conversions, topics
+from surface_following.run import inprocess
 
 LIMIT_N = 30.0
 WINDOW_MS = 20

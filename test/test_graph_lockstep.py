@@ -4,7 +4,7 @@ One set of gains (config/paper.yaml) for every case; one CDABC cycle each. The g
 equal the in-process loop over every step of the run; the physics (contact losses, the
 force, the tangential tracking) is asserted on the graph itself, against bounds stated
 here, and the paper's claims are pinned on the in-process engine
-(src/surface_following/test/test_default_outcomes.py).
+(src/surface_following/test/run/test_default_outcomes.py).
 """
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 from graph_probe import Capture, run_graph
 
-from surface_following import conversions, inprocess, topics
-from surface_following.bringup import parse_override
+from surface_following.graph import conversions, topics
+from surface_following.run import inprocess
+from surface_following.run.bringup import parse_override
 
 NORMAL = np.array([1.0, 0.0])  # the paper.yaml wall: alpha = 0
 F_ND = 45.0

@@ -19,11 +19,11 @@ from geometry_msgs.msg import PointStamped
 from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import String
 
-from surface_following import conversions
-from surface_following.qos import LATCHED
-from surface_following.smoke import payload
+from surface_following.cli.smoke import payload
+from surface_following.graph import conversions
+from surface_following.graph.qos import LATCHED
 
-TOOLS = [sys.executable, "-m", "surface_following.inspect_tools"]
+TOOLS = [sys.executable, "-m", "surface_following.cli.inspect_tools"]
 POINT = "/inspect_test/point"
 LATCHED_TOPIC = "/inspect_test/latched"
 RATE_HZ = 20.0
@@ -86,7 +86,7 @@ def documents(text: str) -> list:
 
 def test_echo_once_prints_the_first_smoke_message_as_a_yaml_document() -> None:
     talker = subprocess.Popen(
-        [sys.executable, "-m", "surface_following.smoke", "talk", "--count", "1"],
+        [sys.executable, "-m", "surface_following.cli.smoke", "talk", "--count", "1"],
         stdout=subprocess.DEVNULL,
     )
     try:

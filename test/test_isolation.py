@@ -22,11 +22,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from surface_following import conversions, inprocess, topics
-from surface_following.bringup import executable, parse_override
-from surface_following.isolation import claim_domain_id
-from surface_following.match_report import MatchReporter
-from surface_following.qos import LOCKSTEP
+from surface_following.graph import conversions, topics
+from surface_following.graph.match_report import MatchReporter
+from surface_following.graph.qos import LOCKSTEP
+from surface_following.run import inprocess
+from surface_following.run.bringup import executable, parse_override
+from surface_following.run.isolation import claim_domain_id
 
 ZETAS_MM = (0.0, 5.0)
 RUN_TIMEOUT_S = 300.0

@@ -10,9 +10,9 @@ from recording import wait_until
 from spinner import Spinner
 from std_msgs.msg import String
 
-from surface_following.match_report import REPORT_EXPIRY_S, MatchReporter, MatchReports
-from surface_following.matching import Endpoint
-from surface_following.qos import LOCKSTEP
+from surface_following.graph.match_report import REPORT_EXPIRY_S, MatchReporter, MatchReports
+from surface_following.graph.matching import Endpoint
+from surface_following.graph.qos import LOCKSTEP
 
 TOPIC = "/match_report_test/data"
 

@@ -41,8 +41,9 @@ import pytest
 from graph_kill import KillRun, StatusView, node_processes, run_and_kill, statuses
 from test_contact_cases_graph import BOUNCES_IN_TRANSITION, PINNED
 
-from surface_following import bagio, conversions, topics
-from surface_following.bringup import NODES, executable
+from surface_following.bags import bagio
+from surface_following.graph import conversions, topics
+from surface_following.run.bringup import NODES, executable
 
 SHORT = [
     *PINNED,

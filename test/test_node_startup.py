@@ -11,7 +11,7 @@ import rclpy
 import rclpy.executors
 from rcl_interfaces.srv import GetParameters
 
-from surface_following.bringup import default_params_file, executable
+from surface_following.run.bringup import default_params_file, executable
 
 SHORT = [
     "cycles:=1",

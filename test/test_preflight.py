@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from surface_following.bringup import default_params_file, executable
+from surface_following.run.bringup import default_params_file, executable
 
 # pybullet's C code prints this when the experiment module is imported; it is not ours.
 BANNER = "pybullet build time:"

@@ -36,10 +36,9 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 import surface_following
-from surface_following import bag as bag_cli
-from surface_following import bagio, conversions, settings, topics
-from surface_following.bringup import default_params_file, executable
-from surface_following.record import (
+from surface_following.bags import bagio
+from surface_following.cli import bag as bag_cli
+from surface_following.cli.record import (
     RecordError,
     RecordOptions,
     parse_args,
@@ -47,6 +46,9 @@ from surface_following.record import (
     subscription_qos,
     topic_selected,
 )
+from surface_following.graph import conversions, topics
+from surface_following.params import settings
+from surface_following.run.bringup import default_params_file, executable
 
 NS_PER_MS = 1_000_000
 NS_PER_S = 1_000_000_000
@@ -397,7 +399,7 @@ def test_recorder_on_sim_time_stamps_messages_with_clock_time(tmp_path: Path) ->
 
 def test_recorder_refuses_an_existing_output_directory(tmp_path: Path) -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "surface_following.record", "--all", "-o", str(tmp_path)],
+        [sys.executable, "-m", "surface_following.cli.record", "--all", "-o", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=60.0,

@@ -31,10 +31,12 @@ from replay_fixtures import (
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from surface_following import bringup, conversions, replay, topics
-from surface_following.qos import LATCHED, LOCKSTEP
+from surface_following.cli import replay
+from surface_following.graph import conversions, topics
+from surface_following.graph.qos import LATCHED, LOCKSTEP
+from surface_following.run import bringup
 
-REPLAY = [sys.executable, "-m", "surface_following.replay"]
+REPLAY = [sys.executable, "-m", "surface_following.cli.replay"]
 NODES = ("ft_sensor", "phase_supervisor")
 # one entry per subscription of the two fresh nodes, and their reports that their readers
 # matched the replay's writers (a reader that has not yet matched drops what it is sent)

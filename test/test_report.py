@@ -19,8 +19,9 @@ import pytest
 from bag_fixtures import SHORT_RUN, merged_params, record_run, write_bag
 from graph_probe import Capture
 
-from surface_following import report, topics
-from surface_following.runs import load_run
+from surface_following.analysis import report
+from surface_following.bags.runs import load_run
+from surface_following.graph import topics
 
 CASES = {
     "zeta0_transition": ["zeta_mm:=0.0", "mode:=transition"],
@@ -31,7 +32,7 @@ CASES = {
 
 def run_report(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "surface_following.report", *args],
+        [sys.executable, "-m", "surface_following.analysis.report", *args],
         capture_output=True,
         text=True,
         timeout=600,

@@ -6,12 +6,12 @@ import os
 import subprocess
 import sys
 
-from surface_following.smoke import payload
+from surface_following.cli.smoke import payload
 
 
 def test_two_processes_exchange_every_message_in_order_over_fast_dds() -> None:
     count = 25
-    command = [sys.executable, "-m", "surface_following.smoke"]
+    command = [sys.executable, "-m", "surface_following.cli.smoke"]
     listener = subprocess.Popen(
         [*command, "listen", "--count", str(count), "--timeout", "30"],
         stdout=subprocess.PIPE,
@@ -28,7 +28,7 @@ def test_runs_use_fast_dds_on_localhost_in_a_claimed_domain() -> None:
     import rclpy
     from rclpy.utilities import get_rmw_implementation_identifier
 
-    from surface_following.isolation import domain_is_claimed
+    from surface_following.run.isolation import domain_is_claimed
 
     rclpy.init()
     try:
@@ -40,10 +40,10 @@ def test_runs_use_fast_dds_on_localhost_in_a_claimed_domain() -> None:
 
 
 def test_a_listener_in_another_domain_hears_nothing() -> None:
-    from surface_following.isolation import claim_domain_id
+    from surface_following.run.isolation import claim_domain_id
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(claim_domain_id(set_environment=False)))
-    command = [sys.executable, "-m", "surface_following.smoke"]
+    command = [sys.executable, "-m", "surface_following.cli.smoke"]
     listener = subprocess.Popen(
         [*command, "listen", "--count", "1", "--timeout", "4"],
         stdout=subprocess.PIPE,

@@ -18,10 +18,10 @@ from recording import SHORT_RUN, servo_steps
 from sensor_msgs.msg import JointState
 from spinner import Spinner
 
-from surface_following import conversions, topics
-from surface_following.bringup import executable
-from surface_following.match_report import MatchReporter
-from surface_following.qos import LOCKSTEP
+from surface_following.graph import conversions, topics
+from surface_following.graph.match_report import MatchReporter
+from surface_following.graph.qos import LOCKSTEP
+from surface_following.run.bringup import executable
 
 PROBE_NAME = "late_probe"
 SUBSCRIBE_AFTER_S = 2.0  # after the graph formed: a run not held back would be under way

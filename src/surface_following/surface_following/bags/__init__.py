@@ -1,0 +1,1 @@
+"""rosbag2 (MCAP) files: writing, reading, repair, and a run's data as arrays."""

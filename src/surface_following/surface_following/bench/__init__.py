@@ -1,0 +1,1 @@
+"""Benchmarks (``./sf bench``): the transport, the lockstep graph, the in-process grid."""

@@ -1,0 +1,1 @@
+"""The graph's contract: topic names, message types and QoS, conversions, lockstep, matching."""

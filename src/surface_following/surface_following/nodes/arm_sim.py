@@ -1,0 +1,382 @@
+"""arm_sim: the pybullet plant — owns time, advances one servo step per torque command.
+
+Publishes ``/clock`` (at ``clock_rate_hz``), ``/joint_states`` (measured:
+encoder-quantised position, velocity, effort = applied torque), ``/ft_sensor/raw``
+(sensor frame, 3 per step at 3 kHz),
+``/ft_sensor/temperature`` and the ground truth ``/arm_sim/contact_wrench`` and
+``/arm_sim/tip``. Step ``k+1`` happens when ``/surface_controller/joint_commands``
+stamped ``t_k`` arrives. The run starts on ``/arm_sim/start`` (or once the graph matched,
+with ``start_when_matched``) and the node exits when the scenario is over.
+
+Safety (the drives' side; :mod:`surface_following.sim.actuator_safety`, README 'Safety'):
+
+* Limits: the plant saturates every torque at ``torque_limits_nm`` and its speed governor
+  brakes a joint above ``velocity_limit_radps``; both are counted.
+* Bad commands: each command is checked before it reaches pybullet. A stale stamp (older
+  than the awaited step: a repeat answering a retransmission) is ignored and counted. A
+  wrong length, unknown joint names, NaN/inf efforts or a future stamp reject the command:
+  the step is taken with the safe torque ``sat(-D qd_measured)``
+  (``brake_damping_nms_per_rad``), counted per reason, and logged at most once per second
+  per reason with the count.
+* Watchdog: when the awaited command is more than ``command_timeout_s`` late (wall time;
+  ``start_timeout_s`` for the first command of the run, while late DDS matching may still
+  need retransmissions; both at least 2 x ``retransmit_after_s``, checked at start; a
+  stall of arm_sim's own timer counts at most 0.5 s per poll), the node logs and publishes the
+  fault, free-runs the plant with the brake torque -- publishing every step as usual, so a
+  recorder sees the arm stop -- until the joints are still (``|qd| < 0.01 rad/s``) or
+  ``brake_max_s`` of sim time passed, and exits with code 3 (``EXIT_COMMAND_TIMEOUT``).
+  The last torque is never held.
+* Stop: the first SIGINT or SIGTERM during a run brakes the same way, then the node exits
+  with code 0; a second signal ends it at once. (rclpy's own handlers are replaced in
+  ``main``: rclpy shuts the context down on SIGINT, after which nothing can be published.)
+* ``/arm_sim/safety`` (DiagnosticArray, transient local) reports the state, the fault and
+  the counters, only when they change (rejections, state and fault at once, other counters
+  at most every 100 servo steps), never every step.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from types import FrameType
+
+import numpy as np
+import rclpy.signals
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, WrenchStamped
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState, Temperature
+from std_srvs.srv import Trigger
+
+from surface_following.graph import conversions, topics
+from surface_following.graph.match_report import MatchReports
+from surface_following.graph.qos import LATCHED, LOCKSTEP
+from surface_following.nodes.node_main import run_node
+from surface_following.params import settings
+from surface_following.params.parameters import declare_parameters
+from surface_following.sim import actuator_safety, description
+from surface_following.sim.actuator_safety import (
+    CommandCheck,
+    CommandWatchdog,
+    LogThrottle,
+    SafetyCounters,
+    SafetyReport,
+)
+from surface_following.sim.plant import ArmPlant, StepResult
+from surface_following_core.trajectory import CdabcTrajectory
+
+MATCH_SETTLE_POLLS = 10  # x 50 ms
+LATCHED_ACK_WAIT = Duration(seconds=1.0)  # at start, for the safety topic's 'waiting'
+WAIT_LOG_PERIOD_S = 5.0  # started by hand: what the start still waits for, this often
+RETRANSMIT_CHECK_S = 0.1  # wall-time poll of the retransmission and the watchdog [s]
+WATCHDOG_MAX_POLL_GAP_S = 0.5  # a longer gap between polls is a stall of arm_sim itself
+REJECT_LOG_PERIOD_S = 1.0  # at most one log line per rejection reason and second (wall)
+SAFETY_REPORT_EVERY_STEPS = 100  # counters other than rejections: at most every 100 steps
+BRAKE_STEPS_PER_TICK = 20  # brake free-run: servo steps per executor callback
+BRAKE_TICK_S = 0.001
+EXIT_COMMAND_TIMEOUT = 3
+_LEVELS = {
+    "OK": DiagnosticStatus.OK,
+    "WARN": DiagnosticStatus.WARN,
+    "ERROR": DiagnosticStatus.ERROR,
+}
+
+
+class ArmSimNode(Node):
+    """Converts commands to torques for the plant and the plant's results to messages."""
+
+    def __init__(self) -> None:
+        super().__init__("arm_sim")
+        values = declare_parameters(self, settings.SHARED + settings.ARM_SIM)
+        name = self.get_name()
+        self._timing = settings.core_config(name, lambda: settings.timing(values))
+        trajectory = settings.core_config(
+            name,
+            lambda: CdabcTrajectory(
+                settings.trajectory_config(values),
+                description.arm(),
+                settings.nominal_wall(values),
+            ),
+        )
+        q0 = tuple(float(v) for v in trajectory.sample(0.0).q)
+        self._plant = ArmPlant(
+            settings.plant_config(name, values, q0),
+            description.urdf_path(),
+            description.urdf_path("wall.urdf"),
+        )
+        self._last_step = round((trajectory.duration_s + values["tail_s"]) * 1e9) // (
+            self._timing.servo_period_ns
+        )
+        self._clock_every_steps = settings.clock_every_steps(name, values)
+        self._start_when_matched = values["start_when_matched"]
+        self._step = -1  # not started
+        self._matched_polls = 0
+        self._recent: list[StepResult] = []
+        self._published_at = 0.0
+        self._retransmit_after_s = values["retransmit_after_s"]
+        self._start_timeout_s, self._command_timeout_s = settings.watchdog_timeouts(name, values)
+        self._watchdog = CommandWatchdog(WATCHDOG_MAX_POLL_GAP_S)
+        self._brake_max_steps = max(
+            1, round(values["brake_max_s"] * 1e9) // self._timing.servo_period_ns
+        )
+        self._brake_steps = 0
+        self._brake_exit_code = 0
+        self._safety = SafetyCounters()
+        self._report = SafetyReport(SAFETY_REPORT_EVERY_STEPS)
+        self._reject_log = LogThrottle(REJECT_LOG_PERIOD_S)
+        self._wait_log = LogThrottle(WAIT_LOG_PERIOD_S)
+        self.retransmissions = 0
+        self.stop_requested = False
+        self.done = False
+        self.exit_code = 0
+        self._clock_publisher = self.create_publisher(Clock, topics.CLOCK, LOCKSTEP)
+        self._joints = self.create_publisher(JointState, topics.JOINT_STATES, LOCKSTEP)
+        self._raw = self.create_publisher(WrenchStamped, topics.FT_RAW, LOCKSTEP)
+        self._temperature = self.create_publisher(Temperature, topics.FT_TEMPERATURE, LOCKSTEP)
+        self._contact = self.create_publisher(WrenchStamped, topics.TRUE_CONTACT, LOCKSTEP)
+        self._tip = self.create_publisher(PointStamped, topics.TRUE_TIP, LOCKSTEP)
+        self._safety_publisher = self.create_publisher(DiagnosticArray, topics.ARM_SAFETY, LATCHED)
+        self.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, LOCKSTEP)
+        self.create_service(Trigger, topics.START_SERVICE, self._on_start)
+        # started by hand: the other nodes' reports say when every lockstep pair matched
+        self._reports = MatchReports(self) if self._start_when_matched else None
+        self._match_timer = self.create_timer(0.05, self._start_if_matched)
+        self._report_safety()
+
+    def _start_if_matched(self) -> None:
+        """With ``start_when_matched``: start once the four nodes' lockstep endpoints have
+        been seen and every reporter's endpoints (the four nodes', a recorder's started
+        before) have matched (``matching``), for a settling period."""
+        if self._reports is None or self._step >= 0:
+            return
+        missing = topics.missing_matches(self, topics.LOCKSTEP_MATCHES) or self._reports.missing(
+            settings.NODE_NAMES, topics.LOCKSTEP_MATCHES
+        )
+        if missing:
+            self._matched_polls = 0
+            if self._wait_log.event("waiting", time.monotonic()):
+                self.get_logger().info(f"waiting to start for: {'; '.join(missing)}")
+            return
+        self._matched_polls += 1
+        if self._matched_polls >= MATCH_SETTLE_POLLS:
+            self._begin()
+
+    def _on_start(self, _request: Trigger.Request, response: Trigger.Response):
+        response.success = self._step < 0
+        response.message = "started" if response.success else f"already at step {self._step}"
+        if response.success:
+            self._begin()
+        return response
+
+    def _begin(self) -> None:
+        self._match_timer.cancel()
+        # Every matched reader gets the latched "waiting" before "running" replaces it
+        # (depth 1): a late-joiner's history sample is sent after the match, not at it.
+        if not self._safety_publisher.wait_for_all_acked(LATCHED_ACK_WAIT):
+            self.get_logger().warning("a reader of the safety topic did not acknowledge 'waiting'")
+        self._step = 0
+        self._safety.state = "running"
+        self.get_logger().info(f"run starts: {self._last_step} servo steps")
+        self._watchdog.restart(time.monotonic(), self._start_timeout_s)
+        self._advance(self._plant.initial_result())
+        self._wall_timer = self.create_timer(RETRANSMIT_CHECK_S, self._on_wall_timer)
+
+    def _advance(self, result: StepResult) -> None:
+        self._recent = [*self._recent[-1:], result]
+        self._published_at = time.monotonic()
+        self._publish(result)
+        self._report_safety()
+
+    def _on_wall_timer(self) -> None:
+        """While waiting for a command: the watchdog, then the retransmission."""
+        if self._safety.state != "running":
+            return
+        if self._watchdog.waited_too_long(time.monotonic()):
+            self._trip_watchdog()
+        else:
+            self._retransmit_if_stalled()
+
+    def _trip_watchdog(self) -> None:
+        self._safety.watchdog_trips += 1
+        self._safety.fault = "command_timeout"
+        self.get_logger().error(
+            f"watchdog: no command for step {self._step} within {self._watchdog.timeout_s} s "
+            "(wall time; start_timeout_s for step 0, else command_timeout_s): braking, then "
+            "exiting with code "
+            f"{EXIT_COMMAND_TIMEOUT}"
+        )
+        self._start_brake(EXIT_COMMAND_TIMEOUT)
+
+    def request_stop(self, reason: str) -> None:
+        """Stop on request (a signal): brake first if a run is under way, then exit."""
+        if self._safety.state == "running":
+            self.get_logger().warn(f"{reason}: braking before exit")
+            self._start_brake(self.exit_code)
+        elif self._safety.state != "braking":
+            self.get_logger().info(f"{reason}: exiting")
+            self.done = True
+
+    def _start_brake(self, exit_code: int) -> None:
+        self._safety.state = "braking"
+        self._brake_exit_code = exit_code
+        self._report_safety()
+        self.create_timer(BRAKE_TICK_S, self._brake_tick)
+
+    def _brake_tick(self) -> None:
+        """Free-run the plant with the brake torque, a few steps per callback."""
+        if self.done:
+            return
+        for _ in range(BRAKE_STEPS_PER_TICK):
+            qd = self._recent[-1].qd_radps
+            if actuator_safety.brake_over(qd, self._brake_steps, self._brake_max_steps):
+                self._finish_brake(qd)
+                return
+            self._brake_steps += 1
+            self._safety.brake_steps = self._brake_steps
+            self._step += 1
+            self._advance(self._plant.step(self._plant.safe_torque()))
+
+    def _finish_brake(self, qd: np.ndarray) -> None:
+        still = "still" if actuator_safety.is_still(qd) else "NOT still"
+        self.get_logger().warn(
+            f"braked for {self._brake_steps} servo steps: joints {still} "
+            f"(|qd| = {np.abs(qd).round(4).tolist()} rad/s); exit code {self._brake_exit_code}"
+        )
+        self._safety.state = "stopped"
+        self._report_safety()
+        self.exit_code = self._brake_exit_code
+        self.done = True
+
+    def _retransmit_if_stalled(self) -> None:
+        """Publish the last two steps again when their command is overdue.
+
+        A message lost in transit (typically while DDS is still matching at the start)
+        would stall the lockstep; every node answers a repeated input with the output it
+        cached for that stamp, so a repeat changes no result.
+        """
+        if time.monotonic() - self._published_at < self._retransmit_after_s:
+            return
+        self.retransmissions += 1
+        self.get_logger().warn(
+            f"no command for step {self._step} after {self._retransmit_after_s} s: "
+            f"republishing steps {[r.time_ns for r in self._recent]} "
+            f"(retransmission {self.retransmissions})"
+        )
+        self._published_at = time.monotonic()
+        for result in self._recent:
+            self._publish(result)
+
+    def _on_command(self, message: JointState) -> None:
+        if self._safety.state != "running":
+            return  # not started, braking or over
+        check = actuator_safety.check_command(
+            message.name,
+            message.effort,
+            conversions.from_time(message.header.stamp),
+            self._timing.step_stamp(self._step),
+        )
+        if check.stale:
+            self._safety.stale_commands += 1  # a repeat answering a retransmission
+            return
+        torque = check.torque_nm if check.accepted else self._reject(check)
+        self._watchdog.restart(time.monotonic(), self._command_timeout_s)
+        if self._step >= self._last_step:
+            self._complete()
+            return
+        self._step += 1
+        self._advance(self._plant.step(torque))
+
+    def _reject(self, check: CommandCheck) -> np.ndarray:
+        """Count and (rate-limited) log a rejected command; return the safe torque."""
+        torque = self._plant.safe_torque()
+        self._safety.rejected[check.reason] += 1
+        if count := self._reject_log.event(check.reason, time.monotonic()):
+            self.get_logger().warn(
+                f"rejected the command for step {self._step} ({check.reason}: {check.detail}); "
+                f"applying the brake torque {torque.round(3).tolist()} N·m "
+                f"({count} {check.reason} rejection(s) since the last such line)"
+            )
+        return torque
+
+    def _complete(self) -> None:
+        self.get_logger().info(f"scenario complete after {self._step} steps")
+        self._safety.state = "done"
+        self._report_safety()
+        self.done = True
+
+    def _report_safety(self) -> None:
+        """Publish ``/arm_sim/safety`` when :class:`SafetyReport` says it is due."""
+        plant = self._plant
+        self._safety.torque_saturations = plant.torque_saturation_count
+        self._safety.speed_limit_events = plant.speed_limit_count
+        self._safety.overspeed_steps = plant.velocity_limit_count
+        pairs = self._report.due(self._safety, max(self._step, 0))
+        if pairs is not None:
+            self._safety_publisher.publish(
+                safety_message(plant.time_ns, self._safety.level, self._safety.fault, pairs)
+            )
+
+    def _publish(self, result: StepResult) -> None:
+        """The joint state first: it is all the controller waits for (critical path)."""
+        stamp = result.time_ns
+        self._joints.publish(
+            conversions.joint_state(
+                stamp, result.q_measured_rad, result.qd_measured_radps, result.tau_applied_nm
+            )
+        )
+        if self._timing.temperature_due(stamp):
+            celsius = result.ft_temperature_c[-1] if len(result.ft_temperature_c) else 25.0
+            self._temperature.publish(conversions.temperature(stamp, celsius))
+        for sample_ns, raw in zip(result.ft_time_ns, result.ft_raw, strict=True):
+            self._raw.publish(conversions.wrench(int(sample_ns), raw, conversions.SENSOR_FRAME))
+        contact = -result.normal_force_n * self._plant.true_wall.normal
+        self._contact.publish(
+            conversions.wrench(stamp, np.array([*contact, 0.0, 0.0, 0.0, 0.0]), "base_link")
+        )
+        self._tip.publish(conversions.point(stamp, result.tip_position_m))
+        step = stamp // self._timing.servo_period_ns
+        if step % self._clock_every_steps == 0 or step == self._last_step:
+            self._clock_publisher.publish(conversions.clock(stamp))
+
+
+def safety_message(
+    stamp_ns: int, level: str, fault: str, pairs: list[tuple[str, str]]
+) -> DiagnosticArray:
+    """``/arm_sim/safety``: one status ``arm_sim``, message = the fault, values = counters."""
+    message = DiagnosticArray()
+    message.header.stamp = conversions.to_time(stamp_ns)
+    entry = DiagnosticStatus(level=_LEVELS[level], name="arm_sim", hardware_id="drives")
+    entry.message = fault
+    entry.values = [KeyValue(key=key, value=value) for key, value in pairs]
+    message.status = [entry]
+    return message
+
+
+def _node_that_brakes_on_signals() -> ArmSimNode:
+    """The node, with SIGINT/SIGTERM routed to :meth:`ArmSimNode.request_stop`.
+
+    rclpy's handlers would shut the context down before the node could publish its
+    braking; the first signal requests the stop, a second one ends the process at once.
+    """
+    node = ArmSimNode()
+    rclpy.signals.uninstall_signal_handlers()
+
+    def on_signal(number: int, _frame: FrameType | None) -> None:
+        if node.stop_requested:
+            raise KeyboardInterrupt
+        node.stop_requested = True
+        node.request_stop(signal.Signals(number).name)
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    return node
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(_node_that_brakes_on_signals, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,112 @@
+"""ft_sensor: the F/T sensor DSP — tare, tool-weight offset, temperature, filter, rotation.
+
+Subscribes ``/ft_sensor/raw`` (sensor frame), ``/ft_sensor/temperature`` and
+``/joint_states`` (for the sensor's orientation); publishes ``/ft_sensor/wrench`` in
+``base_link`` at the F/T rate, one output per raw sample with the same stamp, and the
+samples stamped at servo steps once more on ``/ft_sensor/wrench_servo`` for the supervisor
+and the controller (which use only those: a servo-rate topic spares them two deliveries of
+three).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState, Temperature
+
+from surface_following.graph import conversions, topics
+from surface_following.graph.lockstep import RecentAnswers, StampStore
+from surface_following.graph.qos import LOCKSTEP
+from surface_following.nodes.node_main import run_node
+from surface_following.params import settings
+from surface_following.params.parameters import declare_parameters
+from surface_following_core.ft_pipeline import FtPipeline
+
+
+def sensor_rotation(q: np.ndarray) -> np.ndarray:
+    """``R_base_sensor`` of the horizontal arm: a rotation by ``q1 + q2`` about z, (3, 3)."""
+    angle = float(q[0] + q[1])
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class FtSensorNode(Node):
+    """Runs every raw sample through the core's F/T pipeline, in stamp order."""
+
+    def __init__(self) -> None:
+        super().__init__("ft_sensor")
+        values = declare_parameters(self, settings.SHARED + settings.FT_SENSOR)
+        self._timing = settings.core_config(self.get_name(), lambda: settings.timing(values))
+        self._pipeline = FtPipeline(settings.ft_pipeline_config(self.get_name(), values))
+        self._rotations: StampStore[np.ndarray] = StampStore()
+        self._pending: list[tuple[int, np.ndarray]] = []
+        self._temperatures: StampStore[float] = StampStore()
+        self._answers: RecentAnswers[WrenchStamped] = RecentAnswers(size=256)
+        self._last_queued_ns = -1
+        self._publisher = self.create_publisher(WrenchStamped, topics.FT_WRENCH, LOCKSTEP)
+        self._servo_publisher = self.create_publisher(
+            WrenchStamped, topics.FT_WRENCH_SERVO, LOCKSTEP
+        )
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
+        self.create_subscription(WrenchStamped, topics.FT_RAW, self._on_raw, LOCKSTEP)
+        self.create_subscription(
+            Temperature, topics.FT_TEMPERATURE, self._on_temperature, LOCKSTEP
+        )
+
+    def _on_temperature(self, message: Temperature) -> None:
+        self._temperatures.put(conversions.from_time(message.header.stamp), message.temperature)
+        self._drain()
+
+    def _on_joints(self, message: JointState) -> None:
+        sample = conversions.joint_sample(message)
+        self._rotations.put(sample.stamp_ns, sensor_rotation(sample.position))
+        if sample.stamp_ns == 0:  # no sample before the first step: report zero
+            self._answer(0, np.zeros(6))
+        self._drain()
+
+    def _on_raw(self, message: WrenchStamped) -> None:
+        stamp_ns, raw = conversions.wrench_values(message)
+        if stamp_ns <= self._last_queued_ns:  # a repeat: answer it again, never re-filter
+            if (answer := self._answers.get(stamp_ns)) is not None:
+                self._publish(stamp_ns, answer)
+            return
+        self._last_queued_ns = stamp_ns
+        self._pending.append((stamp_ns, raw))
+        self._drain()
+
+    def _answer(self, stamp_ns: int, wrench_in_base: np.ndarray) -> None:
+        message = conversions.wrench(stamp_ns, wrench_in_base, conversions.BASE_FRAME)
+        self._answers.put(stamp_ns, message)
+        self._publish(stamp_ns, message)
+
+    def _publish(self, stamp_ns: int, message: WrenchStamped) -> None:
+        self._publisher.publish(message)
+        if stamp_ns % self._timing.servo_period_ns == 0:
+            self._servo_publisher.publish(message)
+
+    def _drain(self) -> None:
+        """Process pending samples in order while their orientation and temperature are known."""
+        while self._pending:
+            stamp_ns, raw = self._pending[0]
+            step_ns = self._timing.sampled_during(stamp_ns)
+            temperature_ns = self._timing.temperature_stamp(step_ns)
+            rotation = self._rotations.get(step_ns)
+            temperature_c = self._temperatures.get(temperature_ns)
+            if rotation is None or temperature_c is None:
+                return
+            self._pending.pop(0)
+            result = self._pipeline.step(raw, rotation, temperature_c)
+            self._answer(stamp_ns, result.wrench_in_base)
+            self._rotations.drop_before(step_ns)
+            self._temperatures.drop_before(temperature_ns)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(FtSensorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

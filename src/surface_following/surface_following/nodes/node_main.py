@@ -1,0 +1,114 @@
+"""The Jazzy ``main`` shape shared by every node: init, spin, clean shutdown, exit code."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+
+from surface_following.graph import dds_profile
+from surface_following.graph.conversions import MessageError
+from surface_following.graph.match_report import MatchReporter
+from surface_following.params.parameters import ParameterError
+from surface_following_core.errors import SurfaceFollowingError
+
+EXIT_CONFIG_ERROR = 2
+# A fault during the run (the node braked and kept answering; see docs/safety.md).
+EXIT_RUNTIME_FAULT = 3
+EXECUTOR_VARIABLE = "SURFACE_FOLLOWING_EXECUTOR"
+EXECUTORS: dict[str, Callable[[], Executor]] = {
+    "events": EventsExecutor,
+    "single": SingleThreadedExecutor,
+}
+# Readers acknowledge (and NACK a lost sample) when the writer's heartbeat asks: every
+# 0.1 s with config/fastdds.xml, every 3 s with Fast DDS's defaults (a user's own profile),
+# when 2 s left a recorder without the last ~80 steps (measured). An upper bound only.
+ACK_DEADLINE_S = 10.0
+
+
+def make_executor() -> Executor:
+    """The executor named by ``$SURFACE_FOLLOWING_EXECUTOR`` (default ``events``).
+
+    rclpy's C++ ``EventsExecutor`` spends far less CPU per message than the
+    single-threaded executor, which rebuilds its wait set on every spin; the variable
+    exists so that ``./sf bench`` can measure both.
+    """
+    name = os.environ.get(EXECUTOR_VARIABLE, "events")
+    if name not in EXECUTORS:
+        raise ParameterError(f"{EXECUTOR_VARIABLE}={name!r} is not one of {sorted(EXECUTORS)}")
+    return EXECUTORS[name]()
+
+
+def wait_for_acks(node: Node, deadline_s: float = ACK_DEADLINE_S) -> list[str]:
+    """Wait until every reliable subscriber has acknowledged what ``node`` published.
+
+    Returns the topics still unacknowledged when the total deadline ran out, so that a
+    node that finishes (``done``) does not exit with its last messages in flight.
+    """
+    end = time.monotonic() + deadline_s
+    late = []
+    for publisher in node.publishers:
+        left = max(0.0, end - time.monotonic())
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            late.append(publisher.topic_name)
+    return late
+
+
+def run_node(
+    make_node: Callable[[], Node],
+    args: list[str] | None = None,
+    before_teardown: Callable[[Node], None] | None = None,
+    report_matches: bool = True,
+) -> int:
+    """Create the node, spin it until shutdown, and return the process exit code.
+
+    A bad parameter exits with code 2 and one line naming the node, key and value
+    (no traceback: it is the user's input, not a bug). A core error that escapes the spin
+    (a node's callbacks catch their own and brake: ``exit_code`` 3) is a runtime fault:
+    one ``fault:`` line and exit code 3. ``before_teardown(node)`` runs when
+    a ``done`` node's messages are acknowledged, before the node and its DDS participant
+    are destroyed (the transport benchmark reports there and waits for its turn to exit).
+    With ``report_matches`` the node reports its matched endpoints for bringup's start
+    (``match_report``).
+    """
+    dds_profile.apply_default()
+    rclpy.init(args=args)
+    node: Node | None = None
+    try:
+        executor = make_executor()
+        node = make_node()
+    except (ParameterError, SurfaceFollowingError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_CONFIG_ERROR
+    except (KeyboardInterrupt, ExternalShutdownException):
+        rclpy.try_shutdown()
+        return 0
+    try:
+        if report_matches:
+            MatchReporter(node)  # its timer keeps it alive as long as the node
+        executor.add_node(node)
+        # A node that finishes its job (arm_sim at the end of the scenario) sets `done`.
+        while rclpy.ok() and not getattr(node, "done", False):
+            executor.spin_once(timeout_sec=0.1)
+        if getattr(node, "done", False):
+            if late := wait_for_acks(node):
+                node.get_logger().warn(f"exiting with unacknowledged messages on {late}")
+            if before_teardown is not None:
+                before_teardown(node)
+    except (SurfaceFollowingError, MessageError) as error:
+        print(f"fault: {node.get_name()}: {error}", file=sys.stderr)
+        return EXIT_RUNTIME_FAULT
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return getattr(node, "exit_code", 0)

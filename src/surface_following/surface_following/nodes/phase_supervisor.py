@@ -1,0 +1,107 @@
+"""phase_supervisor: the host — detects the impact, estimates the wall, switches the phase.
+
+Every servo step ``k`` it waits for ``/joint_states`` and ``/ft_sensor/wrench`` stamped
+``t_k``, runs the core's phase logic and publishes ``/phase_supervisor/status`` stamped
+``t_k`` (phase, reason, wall estimate) for the controller's step ``k+1``. On a change it
+also publishes ``/phase_supervisor/phase`` and ``/phase_supervisor/wall_estimate``
+(transient local, so a late ``echo`` still sees them).
+
+A core error during a step (never a physical event: those are phase decisions) is a
+fault: the supervisor logs it, answers SAFE_STOP from then on (the controller brakes) and
+exits with code 3 when stopped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from surface_following.graph import conversions, topics
+from surface_following.graph.lockstep import RecentAnswers, StampStore
+from surface_following.graph.qos import LATCHED, LOCKSTEP
+from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
+from surface_following.params import settings
+from surface_following.params.parameters import declare_parameters
+from surface_following.sim import description
+from surface_following_core.errors import SurfaceFollowingError
+from surface_following_core.task import Supervisor
+
+
+class PhaseSupervisorNode(Node):
+    """Converts the step's joint state and wrench, calls the core, publishes the phase."""
+
+    def __init__(self) -> None:
+        super().__init__("phase_supervisor")
+        values = declare_parameters(self, settings.SHARED + settings.PHASE_SUPERVISOR)
+        name = self.get_name()
+        self._supervisor = settings.core_config(
+            name,
+            lambda: Supervisor(
+                arm=description.arm(),
+                nominal_wall=settings.nominal_wall(values),
+                trajectory_config=settings.trajectory_config(values),
+                phase_config=settings.phase_config(name, values),
+            ),
+        )
+        self._joints: StampStore[conversions.JointSample] = StampStore()
+        self._wrenches: StampStore[np.ndarray] = StampStore()
+        self._answers: RecentAnswers[DiagnosticArray] = RecentAnswers()
+        self._last_ns = -1
+        self.exit_code = 0
+        self._status = self.create_publisher(DiagnosticArray, topics.SUPERVISOR_STATUS, LOCKSTEP)
+        self._phase = self.create_publisher(String, topics.PHASE, LATCHED)
+        self._wall = self.create_publisher(PoseStamped, topics.WALL_ESTIMATE, LATCHED)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
+        self.create_subscription(WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP)
+        self._publish_phase_and_wall(0)
+
+    def _on_joints(self, message: JointState) -> None:
+        sample = conversions.joint_sample(message)
+        self._joints.put(sample.stamp_ns, sample)
+        self._try_step(sample.stamp_ns)
+
+    def _on_wrench(self, message: WrenchStamped) -> None:
+        stamp_ns, values = conversions.wrench_values(message)
+        self._wrenches.put(stamp_ns, values)
+        self._try_step(stamp_ns)
+
+    def _try_step(self, stamp_ns: int) -> None:
+        if stamp_ns <= self._last_ns:  # a repeated input: repeat the answer
+            if (answer := self._answers.get(stamp_ns)) is not None:
+                self._status.publish(answer)
+            return
+        joints, wrench = self._joints.get(stamp_ns), self._wrenches.get(stamp_ns)
+        if joints is None or wrench is None:
+            return
+        try:
+            output = self._supervisor.step(stamp_ns, joints.position, joints.velocity, wrench[:3])
+        except SurfaceFollowingError as error:
+            self.exit_code = EXIT_RUNTIME_FAULT
+            output = self._supervisor.fault(stamp_ns, str(error))
+        self._last_ns = stamp_ns
+        status = conversions.supervisor_status(output)
+        self._answers.put(stamp_ns, status)
+        self._status.publish(status)
+        if output.changed:
+            log = self.get_logger().error if self.exit_code else self.get_logger().info
+            log(f"{output.phase.value}: {output.reason}")
+            self._publish_phase_and_wall(stamp_ns)
+        self._joints.drop_before(stamp_ns + 1)
+        self._wrenches.drop_before(stamp_ns + 1)
+
+    def _publish_phase_and_wall(self, stamp_ns: int) -> None:
+        self._phase.publish(String(data=self._supervisor.phase.value))
+        wall = self._supervisor.geometry.wall
+        self._wall.publish(conversions.wall_pose(stamp_ns, wall.d_m, wall.alpha_rad))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PhaseSupervisorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,146 @@
+"""surface_controller: the servo DSP — publishes the torque command of every servo step.
+
+Step ``k`` waits for ``/joint_states`` stamped ``t_k`` and, for ``k ≥ 1``, for the
+supervisor status and the filtered wrench stamped ``t_{k−1}`` (the pipelined stamp
+contract, see ``surface_following.graph.lockstep``); it then runs the core's law for the phase
+and publishes ``/surface_controller/joint_commands`` stamped ``t_k``. For plots it also
+publishes the desired tip, the tracking error, ``β̂`` and the normal-direction signals.
+
+A core error during a step is a fault: the controller logs it, commands only the brake
+``sat(−F_v q̇)`` from then on and exits with code 3 when stopped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, Vector3Stamped, WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from surface_following.graph import conversions, topics
+from surface_following.graph.lockstep import RecentAnswers, StampStore
+from surface_following.graph.qos import LOCKSTEP
+from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
+from surface_following.params import settings
+from surface_following.params.parameters import declare_parameters
+from surface_following.sim import description
+from surface_following_core.errors import SurfaceFollowingError
+from surface_following_core.phase import Phase
+from surface_following_core.task import ServoController
+
+
+class SurfaceControllerNode(Node):
+    """Converts the step's inputs, calls the core's servo controller, publishes the torque."""
+
+    def __init__(self) -> None:
+        super().__init__("surface_controller")
+        values = declare_parameters(self, settings.SHARED + settings.SURFACE_CONTROLLER)
+        name = self.get_name()
+        self._timing = settings.core_config(name, lambda: settings.timing(values))
+        self._servo = settings.core_config(
+            name,
+            lambda: ServoController(
+                arm=description.arm(),
+                nominal_wall=settings.nominal_wall(values),
+                trajectory_config=settings.trajectory_config(values),
+                gains=settings.control_gains(name, values),
+                beta_0=np.array(values["beta_0"]),
+                servo_period_s=self._timing.servo_period_ns / 1e9,
+            ),
+        )
+        self._joints: StampStore[conversions.JointSample] = StampStore()
+        self._statuses: StampStore[conversions.SupervisorStatus] = StampStore()
+        self._wrenches: StampStore[np.ndarray] = StampStore()
+        self._next_ns = 0
+        self.exit_code = 0
+        self._answers: RecentAnswers[JointState] = RecentAnswers()
+        self._command = self.create_publisher(JointState, topics.JOINT_COMMANDS, LOCKSTEP)
+        self._desired = self.create_publisher(PointStamped, topics.DESIRED_TIP, LOCKSTEP)
+        self._tracking = self.create_publisher(JointState, topics.TRACKING_ERROR, LOCKSTEP)
+        self._beta = self.create_publisher(Vector3Stamped, topics.BETA_HAT, LOCKSTEP)
+        self._normal = self.create_publisher(Vector3Stamped, topics.NORMAL, LOCKSTEP)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
+        self.create_subscription(
+            DiagnosticArray, topics.SUPERVISOR_STATUS, self._on_status, LOCKSTEP
+        )
+        self.create_subscription(WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP)
+
+    def _on_joints(self, message: JointState) -> None:
+        sample = conversions.joint_sample(message)
+        if sample.stamp_ns < self._next_ns:  # arm_sim repeated a step: repeat its command
+            if (answer := self._answers.get(sample.stamp_ns)) is not None:
+                self._command.publish(answer)
+            return
+        self._joints.put(sample.stamp_ns, sample)
+        self._try_step()
+
+    def _on_status(self, message: DiagnosticArray) -> None:
+        status = conversions.status_from_message(message)
+        self._statuses.put(status.stamp_ns, status)
+        self._try_step()
+
+    def _on_wrench(self, message: WrenchStamped) -> None:
+        stamp_ns, values = conversions.wrench_values(message)
+        self._wrenches.put(stamp_ns, values)
+        self._try_step()
+
+    def _try_step(self) -> None:
+        """Run every step whose inputs (by the stamp contract) have all arrived."""
+        while (inputs := self._inputs(self._next_ns)) is not None:
+            joints, status, force = inputs
+            out = self._step(joints, status, force)
+            self._publish(joints.stamp_ns, out)
+            self._next_ns += self._timing.servo_period_ns
+            for store in (self._joints, self._statuses, self._wrenches):
+                store.drop_before(joints.stamp_ns)
+
+    def _step(self, joints, status, force):
+        """The core's step; a core error or a fault the core latched means braking for good."""
+        q, qd = joints.position, joints.velocity
+        try:
+            out = self._servo.step(
+                joints.stamp_ns,
+                q,
+                qd,
+                status.phase if status else Phase.FREE,
+                force,
+                status.impact_stamp_ns if status else None,
+                status.wall_shift_m if status else 0.0,
+            )
+        except SurfaceFollowingError as error:
+            out = self._servo.fault(joints.stamp_ns, q, qd, force, str(error))
+        if out.fault is not None and self.exit_code == 0:
+            self.exit_code = EXIT_RUNTIME_FAULT
+            self.get_logger().error(f"fault: {out.fault}: braking for the rest of the run")
+        return out
+
+    def _inputs(self, stamp_ns: int):
+        joints = self._joints.get(stamp_ns)
+        previous = self._timing.previous(stamp_ns)
+        if joints is None:
+            return None
+        if previous is None:
+            return joints, None, np.zeros(3)
+        status, wrench = self._statuses.get(previous), self._wrenches.get(previous)
+        if status is None or wrench is None:
+            return None
+        return joints, status, wrench[:3]
+
+    def _publish(self, stamp_ns: int, out) -> None:
+        self._command.publish(conversions.joint_state(stamp_ns, out.q_d, out.qd_d, out.tau_nm))
+        self._desired.publish(conversions.point(stamp_ns, out.x_d))
+        self._tracking.publish(
+            conversions.joint_state(stamp_ns, out.e, out.e_v, out.tau_unsaturated_nm)
+        )
+        self._beta.publish(conversions.vector3(stamp_ns, out.beta_hat))
+        normal = np.array([out.normal_position_error_m, out.normal_force_n, float(out.saturated)])
+        self._normal.publish(conversions.vector3(stamp_ns, normal, conversions.BASE_FRAME))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SurfaceControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

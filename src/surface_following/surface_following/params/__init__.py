@@ -1,0 +1,1 @@
+"""Parameters: declaration, the one merge of YAML and overrides, the core's configs, preflight."""

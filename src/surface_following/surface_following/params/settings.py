@@ -1,0 +1,482 @@
+"""Parameter tables of the four nodes and the core config objects built from them.
+
+``SHARED`` parameters describe the task every node must agree on (rates, the nominal wall,
+the trajectory, the control mode); every node declares them, so a parameter file can set
+them once under ``/**:``. Each node adds its own table. The builders turn checked values
+into the core's frozen configs; a core ``ConfigError`` (inconsistent values) is re-raised
+as :class:`ParameterError` naming the node.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+from surface_following.graph.lockstep import LockstepError, LockstepTiming
+from surface_following.params.parameters import ParameterError, ParameterSpec
+from surface_following_core.constraint import Wall
+from surface_following_core.control import ControlGains
+from surface_following_core.errors import SurfaceFollowingError
+from surface_following_core.ft_pipeline import FtPipelineConfig
+from surface_following_core.phase import PhaseConfig
+from surface_following_core.trajectory import TrajectoryConfig
+
+S = ParameterSpec
+
+SHARED = (
+    S("servo_rate_hz", 1000.0, "Servo (control) rate [Hz].", 100.0, 10000.0),
+    S(
+        "ft_rate_hz",
+        3000.0,
+        "F/T sample rate [Hz], an integer multiple of the servo rate.",
+        100.0,
+        30000.0,
+    ),
+    S(
+        "temperature_rate_hz",
+        10.0,
+        "Rate of the F/T sensor's temperature reading [Hz].",
+        0.1,
+        1000.0,
+    ),
+    S("mode", "transition", "Contact transition strategy.", choices=("transition", "direct")),
+    S("wall_d_m", 0.55, "Nominal wall position on the x axis, d of Fig. 2 [m].", 0.05, 2.0),
+    S(
+        "wall_alpha_deg",
+        0.0,
+        "Nominal wall angle from the y axis, alpha of Fig. 2 [deg].",
+        -60.0,
+        60.0,
+    ),
+    S("desired_force_n", 45.0, "Desired normal force f_nd [N].", 0.1, 200.0),
+    S("cycles", 3, "Number of CDABC cycles.", 1, 1000),
+    S("c_along_m", 0.09, "Along-wall position of C [m].", -0.5, 0.5),
+    S("c_standoff_m", 0.06, "Distance of C from the nominal wall [m].", 0.001, 0.5),
+    S("d_along_m", -0.09, "Along-wall position of D [m].", -0.5, 0.5),
+    S("d_standoff_m", 0.06, "Distance of D from the nominal wall [m].", 0.001, 0.5),
+    S("a_along_m", -0.09, "Along-wall position of A, the landing point [m].", -0.5, 0.5),
+    S("b_along_m", 0.09, "Along-wall position of B, the take-off point [m].", -0.5, 0.5),
+    S("rest_s", 0.5, "Hold at C at the start of each cycle [s].", 0.0, 60.0),
+    S("cd_duration_s", 1.0, "Duration of CD [s].", 0.05, 60.0),
+    S(
+        "da_duration_s",
+        0.8,
+        "Duration of DA; sets the impact speed on a closer wall [s].",
+        0.05,
+        60.0,
+    ),
+    S("a_dwell_s", 0.3, "Hold at A before sliding to B [s].", 0.0, 60.0),
+    S("ab_duration_s", 1.5, "Duration of the slide AB [s].", 0.05, 60.0),
+    S("bc_duration_s", 0.8, "Duration of BC [s].", 0.05, 60.0),
+    S("elbow", "right", "Inverse-kinematics branch (right: q2 > 0).", choices=("right", "left")),
+)
+
+T = TypeVar("T")
+
+
+def core_config(node_name: str, build: Callable[[], T]) -> T:
+    """Run a core config constructor, re-raising its errors as ParameterError."""
+    try:
+        return build()
+    except (SurfaceFollowingError, LockstepError) as error:
+        raise ParameterError(f"node '{node_name}': inconsistent parameters: {error}") from error
+
+
+def timing(values: dict[str, Any]) -> LockstepTiming:
+    return LockstepTiming.from_rates(
+        values["servo_rate_hz"], values["ft_rate_hz"], values["temperature_rate_hz"]
+    )
+
+
+def nominal_wall(values: dict[str, Any]) -> Wall:
+    return Wall(d_m=values["wall_d_m"], alpha_rad=math.radians(values["wall_alpha_deg"]))
+
+
+def clock_every_steps(node_name: str, values: dict[str, Any]) -> int:
+    """Servo steps per ``/clock`` message (``servo_rate_hz / clock_rate_hz``, an integer)."""
+    steps = values["servo_rate_hz"] / values["clock_rate_hz"]
+    if steps < 1.0 or abs(steps - round(steps)) > 1e-9:
+        raise ParameterError(
+            f"{node_name}: clock_rate_hz={values['clock_rate_hz']} must divide "
+            f"servo_rate_hz={values['servo_rate_hz']} into an integer number of steps"
+        )
+    return round(steps)
+
+
+def plant_config(node_name: str, values: dict[str, Any], q0_rad: tuple[float, float]):
+    """The simulator's PlantConfig (imported lazily: it pulls in pybullet)."""
+    from surface_following.sim.plant import PlantConfig
+
+    names = [
+        "physics_substeps",
+        "restitution",
+        "contact_stiffness_n_per_m",
+        "contact_damping_ns_per_m",
+        "lateral_friction",
+        "encoder_counts_per_rev",
+        "velocity_filter_cutoff_hz",
+        "ft_force_noise_std_n",
+        "ft_moment_noise_std_nm",
+        "ft_reference_temperature_c",
+        "ft_temperature_rise_k",
+        "ft_temperature_time_constant_s",
+        "ft_force_saturation_n",
+        "ft_moment_saturation_nm",
+        "velocity_limit_radps",
+        "seed",
+    ]
+    return core_config(
+        node_name,
+        lambda: PlantConfig(
+            servo_rate_hz=round(values["servo_rate_hz"]),
+            ft_rate_hz=round(values["ft_rate_hz"]),
+            wall_d_m=values["wall_d_m"],
+            wall_alpha_rad=math.radians(values["wall_alpha_deg"]),
+            zeta_m=values["zeta_mm"] * 1e-3,
+            ft_bias=tuple(values["ft_bias"]),
+            ft_temperature_coefficients_per_k=tuple(values["ft_temperature_coefficients_per_k"]),
+            torque_limits_nm=tuple(values["torque_limits_nm"]),
+            brake_damping_nms_per_rad=tuple(values["brake_damping_nms_per_rad"]),
+            q0_rad=q0_rad,
+            **{name: values[name] for name in names},
+        ),
+    )
+
+
+#: The watchdog must leave room for this many retransmissions of an overdue step.
+COMMAND_TIMEOUT_PER_RETRANSMIT = 2.0
+
+
+def watchdog_timeouts(node_name: str, values: dict[str, Any]) -> tuple[float, float]:
+    """``(start_timeout_s, command_timeout_s)`` [s], checked against ``retransmit_after_s``.
+
+    A lost message is answered by a retransmission after ``retransmit_after_s`` (wall
+    time); the watchdog must not trip before the retransmissions had a chance.
+    """
+    retransmit = values["retransmit_after_s"]
+    for key in ("start_timeout_s", "command_timeout_s"):
+        if values[key] < COMMAND_TIMEOUT_PER_RETRANSMIT * retransmit:
+            raise ParameterError(
+                f"node '{node_name}': {key}={values[key]} must be at least "
+                f"{COMMAND_TIMEOUT_PER_RETRANSMIT:g} x retransmit_after_s={retransmit}"
+            )
+    return values["start_timeout_s"], values["command_timeout_s"]
+
+
+def trajectory_config(values: dict[str, Any]) -> TrajectoryConfig:
+    names = [
+        "c_along_m",
+        "c_standoff_m",
+        "d_along_m",
+        "d_standoff_m",
+        "a_along_m",
+        "b_along_m",
+        "rest_s",
+        "cd_duration_s",
+        "da_duration_s",
+        "a_dwell_s",
+        "ab_duration_s",
+        "bc_duration_s",
+        "cycles",
+        "elbow",
+    ]
+    return TrajectoryConfig(**{name: values[name] for name in names})
+
+
+FT_SENSOR = (
+    S("cutoff_hz", 200.0, "Cut-off of the second-order Butterworth low-pass [Hz].", 1.0, 5000.0),
+    S("tare_samples", 300, "F/T samples averaged for the tare at start.", 1, 100000),
+    S("tool_mass_kg", 0.8, "Tool mass below the sensor, for the weight offset [kg].", 0.0, 20.0),
+    S(
+        "tool_com_in_sensor_m",
+        [0.003125, 0.0, -0.028125],
+        "Tool COM in the sensor frame [m].",
+        -1.0,
+        1.0,
+    ),
+    S(
+        "temperature_coefficients_per_k",
+        [0.0] * 6,
+        "Bias drift per kelvin, force [N/K] then torque [N·m/K].",
+        -10.0,
+        10.0,
+    ),
+)
+
+
+def ft_pipeline_config(node_name: str, values: dict[str, Any]) -> FtPipelineConfig:
+    return core_config(
+        node_name,
+        lambda: FtPipelineConfig(
+            sample_rate_hz=values["ft_rate_hz"],
+            cutoff_hz=values["cutoff_hz"],
+            tare_samples=values["tare_samples"],
+            tool_mass_kg=values["tool_mass_kg"],
+            tool_com_in_sensor_m=tuple(values["tool_com_in_sensor_m"]),
+            temperature_coefficients_per_k=tuple(values["temperature_coefficients_per_k"]),
+        ),
+    )
+
+
+PHASE_SUPERVISOR = (
+    S(
+        "impact_force_threshold_n",
+        5.0,
+        "Normal force that counts towards an impact [N].",
+        0.01,
+        1000.0,
+    ),
+    S("impact_debounce_samples", 3, "Consecutive servo steps above the impact threshold.", 1, 100),
+    S(
+        "penetration_threshold_m",
+        0.002,
+        "Tip past the estimated wall by more than this is an impact [m]; 0 disables.",
+        0.0,
+        0.1,
+    ),
+    S("contact_force_threshold_n", 2.0, "Normal force meaning 'in contact' [N].", 0.01, 1000.0),
+    S(
+        "contact_distance_m",
+        0.0005,
+        "Tip within this distance of the estimated wall counts as in contact [m].",
+        0.0,
+        0.05,
+    ),
+    S(
+        "normal_velocity_bound_mps",
+        0.02,
+        "delta: normal speed bound for stable contact [m/s].",
+        1e-5,
+        1.0,
+    ),
+    S("dwell_s", 0.03, "How long stable contact must hold before CONSTRAINED [s].", 0.0, 10.0),
+    S(
+        "constrained_on_arrival",
+        True,
+        "Switch to CONSTRAINED when the trajectory reaches A without an impact.",
+    ),
+    S(
+        "hard_force_limit_n",
+        130.0,
+        "Safety: a measured |F| above this stops the task at once (SAFE_STOP, the controller "
+        "brakes for the rest of the run); sized from the F/T sensor's range [N].",
+        1.0,
+        100000.0,
+    ),
+    S(
+        "sustained_force_limit_n",
+        100.0,
+        "Safety: a measured |F| above this for sustained_force_window_s stops the task "
+        "(SAFE_STOP); above impact_force_threshold_n, below hard_force_limit_n [N].",
+        1.0,
+        100000.0,
+    ),
+    S(
+        "sustained_force_window_s",
+        0.02,
+        "How long |F| must stay above sustained_force_limit_n to stop the task [s].",
+        0.0,
+        10.0,
+    ),
+)
+
+
+def phase_config(node_name: str, values: dict[str, Any]) -> PhaseConfig:
+    penetration = values["penetration_threshold_m"]
+    return core_config(
+        node_name,
+        lambda: PhaseConfig(
+            mode=values["mode"],
+            impact_force_threshold_n=values["impact_force_threshold_n"],
+            impact_debounce_samples=values["impact_debounce_samples"],
+            penetration_threshold_m=penetration if penetration > 0.0 else None,
+            contact_force_threshold_n=values["contact_force_threshold_n"],
+            contact_distance_m=values["contact_distance_m"],
+            normal_velocity_bound_mps=values["normal_velocity_bound_mps"],
+            dwell_s=values["dwell_s"],
+            constrained_on_arrival=values["constrained_on_arrival"],
+            hard_force_limit_n=values["hard_force_limit_n"],
+            sustained_force_limit_n=values["sustained_force_limit_n"],
+            sustained_force_window_s=values["sustained_force_window_s"],
+        ),
+    )
+
+
+SURFACE_CONTROLLER = (
+    S("lambda_p_per_s", [30.0, 30.0], "Diagonal of Lambda_p [1/s].", 0.0, 1000.0),
+    S("lambda_i_per_s2", [0.0, 0.0], "Diagonal of Lambda_i [1/s^2].", 0.0, 10000.0),
+    S("f_v_nms_per_rad", [20.0, 5.0], "Diagonal of F_v [N·m·s/rad].", 0.0, 1000.0),
+    S(
+        "gamma",
+        [50.0, 50.0, 50.0],
+        "Diagonal of Gamma; adaptation rate is its inverse.",
+        1e-6,
+        1e9,
+    ),
+    S("beta_0", [2.0, 0.15, 0.2], "Initial estimate beta_0 = (p1, p2, p3) [kg·m^2].", 0.0, 100.0),
+    S("lambda_tn_nm", 2.0, "Gain of the discontinuous transition term [N·m].", 0.0, 100.0),
+    S(
+        "boundary_layer_radps",
+        0.0,
+        "Boundary layer of sgn; 0 = the paper's law [rad/s].",
+        0.0,
+        10.0,
+    ),
+    S("beta_f", 0.05, "Force-integral gain beta_f [m/(N·s)].", 0.0, 1.0),
+    S(
+        "force_integral_limit_ns",
+        20.0,
+        "Anti-windup clamp of the force integral [N·s].",
+        0.001,
+        1000.0,
+    ),
+    S("torque_limit_nm", [245.0, 40.0], "Motor torque limits [N·m].", 0.1, 1000.0),
+)
+
+
+def control_gains(node_name: str, values: dict[str, Any]) -> ControlGains:
+    return core_config(
+        node_name,
+        lambda: ControlGains(
+            lambda_p_per_s=tuple(values["lambda_p_per_s"]),
+            lambda_i_per_s2=tuple(values["lambda_i_per_s2"]),
+            f_v_nms_per_rad=tuple(values["f_v_nms_per_rad"]),
+            gamma=tuple(values["gamma"]),
+            lambda_tn_nm=values["lambda_tn_nm"],
+            boundary_layer_radps=values["boundary_layer_radps"],
+            beta_f=values["beta_f"],
+            f_nd_n=values["desired_force_n"],
+            torque_limit_nm=tuple(values["torque_limit_nm"]),
+            force_integral_limit_ns=values["force_integral_limit_ns"],
+        ),
+    )
+
+
+ARM_SIM = (
+    S(
+        "zeta_mm",
+        0.0,
+        "Constraint uncertainty: the true wall is this much closer [mm].",
+        -50.0,
+        50.0,
+    ),
+    S("physics_substeps", 12, "Physics steps per F/T sample (docs/plant.md: converged).", 1, 100),
+    S("restitution", 0.0, "Restitution of the tip on the wall, below 1.", 0.0, 0.99),
+    S(
+        "contact_stiffness_n_per_m",
+        5.8e5,
+        "Compliance of the end-effector assembly: tip contact stiffness [N/m].",
+        1.0,
+        1e8,
+    ),
+    S("contact_damping_ns_per_m", 56.0, "Tip contact damping [N·s/m].", 0.0, 1e6),
+    S("lateral_friction", 0.05, "Tip-wall Coulomb friction coefficient.", 0.0, 1.0),
+    S("encoder_counts_per_rev", 156400, "Encoder resolution (paper: 156,400).", 1, 10**9),
+    S(
+        "velocity_filter_cutoff_hz",
+        300.0,
+        "Low-pass of the encoder velocity [Hz]; 0 = raw backward difference.",
+        0.0,
+        100000.0,
+    ),
+    S("ft_force_noise_std_n", 0.05, "F/T force noise per axis [N].", 0.0, 100.0),
+    S("ft_moment_noise_std_nm", 0.0025, "F/T moment noise per axis [N·m].", 0.0, 10.0),
+    S(
+        "ft_bias",
+        [1.5, -0.8, 2.0, 0.05, -0.03, 0.02],
+        "F/T electrical offset [N, N·m].",
+        -1000.0,
+        1000.0,
+    ),
+    S(
+        "ft_temperature_coefficients_per_k",
+        [0.02, 0.02, 0.03, 0.0005, 0.0005, 0.0003],
+        "True F/T bias drift per kelvin [N/K, N·m/K].",
+        -10.0,
+        10.0,
+    ),
+    S("ft_reference_temperature_c", 25.0, "Sensor temperature at t = 0 [°C].", -40.0, 120.0),
+    S("ft_temperature_rise_k", 4.0, "Sensor warm-up, final minus initial [K].", -50.0, 50.0),
+    S("ft_temperature_time_constant_s", 600.0, "Sensor warm-up time constant [s].", 0.01, 1e6),
+    S("ft_force_saturation_n", 130.0, "F/T force measuring range per axis [N].", 0.1, 1e5),
+    S("ft_moment_saturation_nm", 10.0, "F/T moment measuring range per axis [N·m].", 0.01, 1e4),
+    S(
+        "torque_limits_nm",
+        [245.0, 40.0],
+        "Motor torque limits (paper: 245, 40) [N·m].",
+        0.1,
+        10000.0,
+    ),
+    S(
+        "velocity_limit_radps",
+        6.0 * math.pi,
+        "Joint speed limit (paper: 3 rev/s) [rad/s].",
+        0.1,
+        1000.0,
+    ),
+    S(
+        "brake_damping_nms_per_rad",
+        [50.0, 5.0],
+        "Motor brake D: safe torque -D·qd (rejected command, watchdog, stop) and gain of "
+        "the speed governor above velocity_limit_radps [N·m·s/rad].",
+        0.01,
+        10000.0,
+    ),
+    S(
+        "command_timeout_s",
+        3.0,
+        "Watchdog: brake and exit non-zero when the awaited command is this late (wall "
+        "time); at least 2 x retransmit_after_s [s].",
+        0.02,
+        600.0,
+    ),
+    S(
+        "start_timeout_s",
+        10.0,
+        "Watchdog bound for the run's first command, while late DDS matching may still "
+        "need retransmissions (wall time); at least 2 x retransmit_after_s [s].",
+        0.02,
+        600.0,
+    ),
+    S(
+        "brake_max_s",
+        1.0,
+        "Longest simulated time the brake runs after a watchdog trip or a stop request [s].",
+        0.001,
+        60.0,
+    ),
+    S("seed", 0, "Seed of the sensor noise.", 0, 2**31 - 1),
+    S("tail_s", 0.5, "Simulated time after the trajectory ends [s].", 0.0, 3600.0),
+    S(
+        "retransmit_after_s",
+        1.0,
+        "Republish the last two steps when their command is this late (wall time) [s].",
+        0.01,
+        60.0,
+    ),
+    S(
+        "clock_rate_hz",
+        100.0,
+        "Rate of /clock [Hz], dividing the servo rate (sim time for logs and tools; the "
+        "lockstep goes by message stamps, so /clock needs no servo rate).",
+        1.0,
+        10000.0,
+    ),
+    S(
+        "start_when_matched",
+        True,
+        "Start as soon as the other three nodes have matched (else wait for /arm_sim/start).",
+    ),
+)
+
+
+# Each node's own table; every node also declares SHARED.
+NODE_TABLES = {
+    "arm_sim": ARM_SIM,
+    "ft_sensor": FT_SENSOR,
+    "phase_supervisor": PHASE_SUPERVISOR,
+    "surface_controller": SURFACE_CONTROLLER,
+}
+NODE_NAMES = tuple(NODE_TABLES)
+ALL_TABLES = (SHARED, *NODE_TABLES.values())

@@ -1,0 +1,1 @@
+"""Running the graph or its in-process twin: bringup, the experiment, grids, tuning, isolation."""

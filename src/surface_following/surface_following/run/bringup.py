@@ -1,0 +1,385 @@
+"""bringup: start the four nodes as processes, wait for the graph, run, stop cleanly.
+
+The launch replacement (``ros2 launch`` is not available here). It starts ``arm_sim``,
+``ft_sensor``, ``phase_supervisor`` and ``surface_controller`` through their executables
+with the parameter file, waits until every expected publisher/subscriber pair has matched,
+calls ``/arm_sim/start``, waits for ``arm_sim`` to finish the scenario, then stops the
+others (SIGINT, escalating to SIGTERM and SIGKILL after a timeout). If a node exits early
+it stops the rest and exits non-zero, naming the node and showing its last log lines; a
+node that reported a runtime fault (exit code 3: it braked and kept answering) fails the
+run the same way once the scenario is over. The supervisor's last phase decision (e.g. a
+SAFE_STOP and the limit that tripped) is printed at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import rclpy
+import yaml
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from surface_following.graph import conversions, dds_profile, topics
+from surface_following.graph.match_report import MatchReporter, MatchReports
+from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT
+from surface_following.params import settings
+from surface_following.params.parameters import ParameterError, ParameterSpec
+from surface_following.run.isolation import claim_domain_id
+from surface_following.run.procstats import ProcHistory, mapped_shm, remove_unmapped
+from surface_following_core.phase import Phase
+
+PACKAGE = "surface_following"
+NODES = settings.NODE_NAMES
+
+EXPECTED_MATCHES = topics.LOCKSTEP_MATCHES
+PROGRESS = qos_profile_sensor_data  # best effort, depth 5: progress needs only the latest
+PHASE_NAMES = {phase.value for phase in Phase}
+
+
+class BringupError(RuntimeError):
+    """The graph could not be formed or a node failed."""
+
+
+def node_specs() -> dict[str, tuple[ParameterSpec, ...]]:
+    """Each node's own parameter table (the shared table goes to every node)."""
+    return settings.NODE_TABLES
+
+
+def default_params_file() -> Path:
+    return Path(get_package_share_directory(PACKAGE)) / "config" / "paper.yaml"
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``key:=value`` (ROS style) with a YAML value."""
+    if ":=" not in text:
+        raise ParameterError(f"override {text!r} must be written key:=value")
+    key, raw = text.split(":=", 1)
+    return key.strip(), yaml.safe_load(raw)
+
+
+def overrides_yaml(overrides: Sequence[str]) -> dict:
+    """Place each ``key:=value`` in the section of the node(s) that declare ``key``.
+
+    ``node.key:=value`` targets one node. Unknown keys fail here, before any node starts.
+    """
+    specs = node_specs()
+    shared = {spec.name for spec in settings.SHARED}
+    document: dict[str, dict] = {}
+    for text in overrides:
+        key, value = parse_override(text)
+        node, _, name = key.rpartition(".")
+        if node and node not in specs:
+            raise ParameterError(f"override {text!r}: no node named {node!r} in {list(NODES)}")
+        owners = (
+            [node]
+            if node
+            else [n for n, table in specs.items() if name in {s.name for s in table}]
+        )
+        if name in shared:
+            owners = [node] if node else ["/**"]
+        elif not owners or name not in {s.name for s in specs.get(owners[0], ())}:
+            raise ParameterError(f"override {text!r}: no node declares parameter {name!r}")
+        for owner in owners:
+            document.setdefault(owner, {"ros__parameters": {}})["ros__parameters"][name] = value
+    return document
+
+
+@dataclass
+class Child:
+    """One node process and its log file."""
+
+    name: str
+    process: subprocess.Popen
+    log_path: Path
+    log_file: object = field(repr=False)
+
+    def tail(self, lines: int = 15) -> str:
+        if not self.log_file.closed:
+            self.log_file.flush()
+        text = self.log_path.read_text(errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+
+def executable(name: str) -> Path:
+    return Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE / name
+
+
+def start_nodes(param_files: Sequence[Path], log_dir: Path, extra: dict[str, list[str]]) -> list:
+    children = []
+    for name in NODES:
+        command = [str(executable(name)), "--ros-args"]
+        for path in param_files:
+            command += ["--params-file", str(path)]
+        command += extra.get(name, [])
+        log_path = log_dir / f"{name}.log"
+        log_file = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in stop()
+        process = subprocess.Popen(
+            command, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        children.append(Child(name, process, log_path, log_file))
+    return children
+
+
+def first_dead(children: Sequence[Child]) -> Child | None:
+    return next((c for c in children if c.process.poll() is not None), None)
+
+
+def stop(children: Sequence[Child], timeout_s: float = 5.0) -> None:
+    """SIGINT every live child, then SIGTERM, then SIGKILL, each after ``timeout_s``."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [c for c in children if c.process.poll() is None]
+        for child in alive:
+            child.process.send_signal(sig)
+        deadline = time.monotonic() + timeout_s
+        while alive and time.monotonic() < deadline:
+            alive = [c for c in alive if c.process.poll() is None]
+            time.sleep(0.02)
+        if not alive:
+            break
+    for child in children:
+        child.log_file.close()
+
+
+def exit_description(returncode: int) -> str:
+    """``code 3`` or ``signal SIGKILL`` (Popen reports a signal as a negative code)."""
+    if returncode < 0:
+        try:
+            return f"signal {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"signal {-returncode}"
+    return f"code {returncode}"
+
+
+def faults(children: Sequence[Child]) -> BringupError | None:
+    """The error naming every stopped node that reported a runtime fault (exit code 3)."""
+    faulted = [c for c in children if c.process.returncode == EXIT_RUNTIME_FAULT]
+    if not faulted:
+        return None
+    parts = [f"node '{c.name}' reported a runtime fault and braked:\n{c.tail()}" for c in faulted]
+    return BringupError("\n".join(parts))
+
+
+def last_phase(log_path: Path) -> str | None:
+    """The supervisor's last logged phase decision (``PHASE: reason``), if any."""
+    if not log_path.is_file():
+        return None
+    last = None
+    for line in log_path.read_text(errors="replace").splitlines():
+        _, marker, text = line.partition("[phase_supervisor]: ")
+        if marker and text.split(":", 1)[0] in PHASE_NAMES:
+            last = text
+    return last
+
+
+def failure(child: Child) -> BringupError:
+    return BringupError(
+        f"node '{child.name}' exited early ({exit_description(child.process.returncode)}); "
+        f"its last log lines:\n{child.tail()}"
+    )
+
+
+@dataclass(frozen=True)
+class GraphRun:
+    """What one run cost: wall time from start to arm_sim's exit, sim time reached, and
+    each process's CPU and memory (``procstats.ProcHistory.summary``)."""
+
+    wall_s: float
+    sim_s: float
+    processes: tuple[dict, ...]
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
+
+
+def run_graph(
+    param_files: Sequence[Path],
+    log_dir: Path,
+    expected: dict[str, tuple[int, int]] | None = None,
+    match_timeout_s: float = 30.0,
+    run_timeout_s: float = 3600.0,
+    extra_args: dict[str, list[str]] | None = None,
+    progress: Callable[[int], None] | None = None,
+    watched: Sequence[Child] = (),
+    shm_seen: set[str] | None = None,
+    reporters: Sequence[str] = (),
+) -> GraphRun:
+    """Form the graph, start the scenario, wait until arm_sim finishes; stop everything.
+
+    ``progress(sim_time_ns)`` is called about every 50 ms while the run goes on. The run
+    starts when the discovery counts reach ``expected`` and every node, every ``watched``
+    process (a recorder) and every named extra ``reporters`` (a test probe) has reported all
+    its endpoints matched (``matching``). ``watched`` processes are not stopped here, but
+    their death fails the run like a node's. Any death is noticed within about 50 ms.
+    When the nodes have stopped, the ``/dev/shm`` files they mapped and no live process
+    maps any more are removed; their names are added to ``shm_seen`` (the caller removes a
+    watched process's after stopping it, with ``procstats.remove_unmapped``).
+    """
+    expected = {**EXPECTED_MATCHES, **(expected or {})}
+    extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
+    dds_profile.apply_default()  # before the children start: they inherit it
+    children = start_nodes(param_files, log_dir, extra)
+    everyone = [*children, *watched]
+    histories = [ProcHistory(c.name, c.process.pid) for c in everyone]
+    rclpy.init(args=[])
+    node = rclpy.create_node("bringup", start_parameter_services=False)
+    sim_time_ns = [0]
+
+    def on_clock(message: Clock) -> None:
+        sim_time_ns[0] = conversions.from_time(message.clock)
+
+    node.create_subscription(Clock, topics.CLOCK, on_clock, PROGRESS)
+    # bringup's own readers (the /clock progress) count like any reporter's
+    reports = MatchReports(node, own=MatchReporter(node))
+    required = [*(c.name for c in everyone), *reporters]
+    try:
+        deadline = time.monotonic() + match_timeout_s
+        while missing := (
+            topics.missing_matches(node, expected) or reports.missing(required, expected)
+        ):
+            if (dead := first_dead(everyone)) is not None:
+                raise failure(dead)
+            if time.monotonic() > deadline:
+                raise BringupError(f"graph did not match in {match_timeout_s} s: {missing}")
+            for history in histories:
+                history.shm |= mapped_shm(history.pid)
+            rclpy.spin_once(node, timeout_sec=0.05)
+        client = node.create_client(Trigger, topics.START_SERVICE)
+        if not client.wait_for_service(timeout_sec=match_timeout_s):
+            raise BringupError(f"service {topics.START_SERVICE} did not appear")
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=match_timeout_s)
+        if future.result() is None or not future.result().success:
+            raise BringupError(f"{topics.START_SERVICE} refused: {future.result()}")
+        arm_sim = children[0]
+        started = time.monotonic()
+        deadline = started + run_timeout_s
+        while arm_sim.process.poll() is None:
+            now = time.monotonic()
+            for history in histories:
+                history.sample(now - started)
+            dead = first_dead(everyone[1:])
+            if dead is not None:
+                raise failure(dead)
+            if now > deadline:
+                raise BringupError(f"the run did not finish in {run_timeout_s} s")
+            rclpy.spin_once(node, timeout_sec=0.05)
+            if progress is not None:
+                progress(sim_time_ns[0])
+        wall_s = time.monotonic() - started
+        if arm_sim.process.returncode != 0:
+            raise failure(arm_sim)
+        stop(children)
+        if (error := faults(children[1:])) is not None:
+            raise error
+        return GraphRun(
+            wall_s=wall_s,
+            sim_s=sim_time_ns[0] / 1e9,
+            processes=tuple(h.summary(wall_s) for h in histories),
+        )
+    finally:
+        own = mapped_shm(os.getpid())
+        node.destroy_node()
+        rclpy.try_shutdown()
+        stop(children)
+        seen = own.union(*(h.shm for h in histories))
+        remove_unmapped(seen)
+        if shm_seen is not None:
+            shm_seen |= seen
+
+
+def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:
+    """Expected matches raised by one subscriber per listed topic."""
+    expected: dict[str, tuple[int, int]] = {}
+    for topic in topic_names:
+        publishers, subscribers = expected.get(topic, EXPECTED_MATCHES.get(topic, (1, 0)))
+        expected[topic] = (publishers, subscribers + 1)
+    return expected
+
+
+def main(args: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bringup", description=__doc__.splitlines()[0])
+    parser.add_argument("--params-file", type=Path, default=None, help="parameter YAML")
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY:=VALUE",
+        help="override a parameter (node.key:=value for one node)",
+    )
+    parser.add_argument("--log-dir", type=Path, default=None, help="where node logs go")
+    parser.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help="run in this ROS domain (default: claim a free one, see README 'Isolation')",
+    )
+    parser.add_argument(
+        "--wait-subscriber",
+        action="append",
+        default=[],
+        metavar="TOPIC",
+        help="also wait for one more subscriber on TOPIC (a recorder, a probe) before start",
+    )
+    parser.add_argument(
+        "--wait-ready",
+        action="append",
+        default=[],
+        metavar="NODE",
+        help="also wait for NODE's report that all its endpoints matched (a probe) before start",
+    )
+    options = parser.parse_args(args)
+    try:
+        params = options.params_file or default_params_file()
+        if not params.is_file():
+            raise ParameterError(f"parameter file {params} does not exist")
+        from surface_following.params import preflight
+
+        preflight.check([params], options.param)  # a bad configuration starts no node
+        if options.domain_id is None:
+            domain = claim_domain_id()
+        else:
+            domain = options.domain_id
+            os.environ["ROS_DOMAIN_ID"] = str(domain)
+        log_dir = options.log_dir or Path(tempfile.mkdtemp(prefix="surface_following-"))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        files = [params]
+        document = overrides_yaml(options.param)
+        if document:
+            override_path = log_dir / "overrides.yaml"
+            override_path.write_text(yaml.safe_dump(document))
+            files.append(override_path)
+        print(f"bringup: ROS_DOMAIN_ID={domain}, logs in {log_dir}", flush=True)
+        run_graph(
+            files,
+            log_dir,
+            expected=extra_subscribers(options.wait_subscriber),
+            reporters=options.wait_ready,
+        )
+    except (ParameterError, BringupError) as error:
+        print(f"bringup: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    phase = last_phase(log_dir / "phase_supervisor.log")
+    if phase is not None:
+        print(f"bringup: last phase decision: {phase}", flush=True)
+    print("bringup: run complete", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,176 @@
+"""The whole loop in one process, without ROS: the reference for the node graph.
+
+It calls the same core objects as the four nodes, with the same stamp contract
+(``surface_following.graph.lockstep``): the controller at step ``k`` uses the supervisor's answer
+and the filtered wrench of step ``k−1``, the F/T DSP rotates a sample with the joint state
+of the step it was taken in and compensates it with the temperature reading in force then.
+A graph run and an in-process run of the same parameters give the same torques, which the
+integration tests check; ``./sf bench`` uses it as the in-process ceiling.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from ament_index_python.packages import get_package_share_directory
+
+from surface_following.nodes.ft_sensor import sensor_rotation
+from surface_following.params import settings
+from surface_following.params.parameters import BUILTIN_PARAMETERS, ParameterError, ParameterSpec
+from surface_following.sim import description
+from surface_following.sim.plant import ArmPlant
+from surface_following_core.ft_pipeline import FtPipeline
+from surface_following_core.phase import Phase
+from surface_following_core.task import ServoController, Supervisor
+from surface_following_core.trajectory import CdabcTrajectory
+
+
+def default_values(*tables: tuple[ParameterSpec, ...]) -> dict[str, Any]:
+    """Defaults of the given parameter tables, as the nodes would declare them."""
+    return {spec.name: spec.default for table in tables for spec in table}
+
+
+def default_params_file() -> Path:
+    """The installed config/paper.yaml."""
+    return Path(get_package_share_directory("surface_following")) / "config" / "paper.yaml"
+
+
+def values_from_params_file(path: Path, overrides: dict[str, Any] | None = None) -> dict:
+    """Every node's parameter values from a ROS 2 parameter file, checked like the nodes do.
+
+    The ``/**`` section and each node's section are merged (the node names are those of
+    the graph); ``overrides`` replace values by key.
+    """
+    document = yaml.safe_load(Path(path).read_text()) or {}
+    values = default_values(*settings.ALL_TABLES)
+    specs = {spec.name: spec for table in settings.ALL_TABLES for spec in table}
+    for section in ("/**", *settings.NODE_NAMES):
+        for key, value in (document.get(section) or {}).get("ros__parameters", {}).items():
+            if key in BUILTIN_PARAMETERS:
+                continue
+            if key not in specs:
+                raise ParameterError(f"{path}: unknown parameter {key!r} in section {section}")
+            values[key] = specs[key].check(section, value)
+    for key, value in (overrides or {}).items():
+        if key not in specs:
+            raise ParameterError(f"unknown parameter override {key!r}")
+        values[key] = specs[key].check("override", value)
+    return values
+
+
+@dataclass
+class RunLog:
+    """Per-servo-step arrays of an in-process run (SI units, stamps in ns).
+
+    Besides the step's torque, phase and ground truth it holds what the graph records for
+    the report on the same stamps: ``impact_stamp_ns`` the supervisor's latest impact onset
+    (-1 before any, as ``/phase_supervisor/status``), ``contact_force_n`` (2,) the wall's
+    force on the tip in base as ``/arm_sim/contact_wrench`` carries it, and
+    ``ft_force_base_n`` (3,) the filtered F/T force in base of the sample stamped at the
+    step, as ``/ft_sensor/wrench`` carries it.
+    """
+
+    stamp_ns: list[int] = field(default_factory=list)
+    tau_nm: list[np.ndarray] = field(default_factory=list)
+    phase: list[str] = field(default_factory=list)
+    in_contact: list[bool] = field(default_factory=list)
+    normal_force_true_n: list[float] = field(default_factory=list)
+    normal_force_measured_n: list[float] = field(default_factory=list)
+    normal_velocity_mps: list[float] = field(default_factory=list)
+    penetration_m: list[float] = field(default_factory=list)
+    tip_m: list[np.ndarray] = field(default_factory=list)
+    desired_tip_m: list[np.ndarray] = field(default_factory=list)
+    impact_stamp_ns: list[int] = field(default_factory=list)
+    contact_force_n: list[np.ndarray] = field(default_factory=list)
+    ft_force_base_n: list[np.ndarray] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: np.asarray(value) for name, value in vars(self).items()}
+
+
+def run(values: dict[str, Any], max_steps: int | None = None) -> RunLog:
+    """Simulate the graph's loop for the given parameter values (every table's keys)."""
+    name = "inprocess"
+    arm = description.arm()
+    wall = settings.nominal_wall(values)
+    timing = settings.timing(values)
+    trajectory_config = settings.trajectory_config(values)
+    q0 = tuple(float(v) for v in CdabcTrajectory(trajectory_config, arm, wall).sample(0.0).q)
+    plant = ArmPlant(
+        settings.plant_config(name, values, q0),
+        description.urdf_path(),
+        description.urdf_path("wall.urdf"),
+    )
+    pipeline = FtPipeline(settings.ft_pipeline_config(name, values))
+    supervisor = Supervisor(arm, wall, trajectory_config, settings.phase_config(name, values))
+    servo = ServoController(
+        arm,
+        wall,
+        trajectory_config,
+        settings.control_gains(name, values),
+        np.array(values["beta_0"]),
+        timing.servo_period_ns / 1e9,
+    )
+    last_step = round((servo.duration_s + values["tail_s"]) * 1e9) // timing.servo_period_ns
+    if max_steps is not None:
+        last_step = min(last_step, max_steps)
+    log = RunLog()
+    true_normal = plant.true_wall.normal
+    result = plant.initial_result()
+    temperatures: dict[int, float] = {}
+    rotation = sensor_rotation(result.q_measured_rad)
+    previous = None  # (supervisor output, filtered wrench) of step k-1
+    try:
+        for k in range(last_step + 1):
+            stamp = result.time_ns
+            if timing.temperature_due(stamp):
+                temperatures[stamp] = (
+                    result.ft_temperature_c[-1] if len(result.ft_temperature_c) else 25.0
+                )
+            step_of_samples = timing.sampled_during(stamp)
+            celsius = temperatures[timing.temperature_stamp(step_of_samples)]
+            wrench = np.zeros(6)
+            for raw in result.ft_raw:
+                wrench = pipeline.step(raw, rotation, celsius).wrench_in_base
+            rotation = sensor_rotation(result.q_measured_rad)
+            q, qd = result.q_measured_rad, result.qd_measured_radps
+            if previous is None:
+                out = servo.step(stamp, q, qd, Phase.FREE, np.zeros(3))
+            else:
+                status, force = previous
+                out = servo.step(
+                    stamp,
+                    q,
+                    qd,
+                    status.phase,
+                    force,
+                    status.impact_stamp_ns,
+                    status.wall_shift_m,
+                )
+            status = supervisor.step(stamp, q, qd, wrench[:3])
+            previous = (status, wrench[:3])
+            log.stamp_ns.append(stamp)
+            log.tau_nm.append(out.tau_nm)
+            log.phase.append(status.phase.value)
+            log.in_contact.append(result.in_contact)
+            log.normal_force_true_n.append(result.normal_force_n)
+            log.normal_force_measured_n.append(status.normal_force_n)
+            log.normal_velocity_mps.append(status.normal_velocity_mps)
+            log.penetration_m.append(result.penetration_m)
+            log.tip_m.append(result.tip_position_m)
+            log.desired_tip_m.append(out.x_d)
+            log.impact_stamp_ns.append(
+                -1 if status.impact_stamp_ns is None else status.impact_stamp_ns
+            )
+            log.contact_force_n.append(-result.normal_force_n * true_normal)
+            log.ft_force_base_n.append(np.array(wrench[:3]))
+            if k == last_step:
+                break
+            result = plant.step(out.tau_nm)
+    finally:
+        plant.close()
+    return log

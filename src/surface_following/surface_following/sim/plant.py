@@ -1,0 +1,927 @@
+"""The simulated plant: the paper's NSK direct-drive two-link arm and a rigid wall, in pybullet.
+
+ROS-free: the ``arm_sim`` node only converts messages; everything physical is here.
+
+Physics
+-------
+* One pybullet DIRECT client per :class:`ArmPlant` (every call passes its
+  ``physicsClientId``, so several plants can live in one process).
+* The arm (``two_link_arm.urdf``) has a fixed base at the world origin (``base_link`` =
+  world), is loaded with ``URDF_USE_INERTIA_FROM_FILE``, has pybullet's default velocity
+  motors disabled (torque control), zero joint damping and zero link linear/angular
+  damping (pybullet's default 0.04 would add a drag that Eq. (23) does not have).
+  Gravity is ``(0, 0, -g)``: the joint axes are vertical, so it gives no joint torque, but
+  the tool's weight shows on the F/T sensor. The URDF joint position limits act as hard
+  stops (pybullet's joint-limit constraints).
+* One servo period = ``ft_rate_hz / servo_rate_hz`` F/T sample periods of
+  ``physics_substeps`` physics steps each, physics ``dt = 1 / (ft_rate_hz physics_substeps)``.
+  pybullet clears applied joint torques after every ``stepSimulation`` call, so the
+  (saturated) torque is re-applied before each physics step. (pybullet's internal
+  ``numSubSteps`` would save about 15 us per servo period, but then ``getContactPoints``
+  reports ``normalForce`` divided by the number of substeps; the plant does not use it.)
+  The F/T sensor and the sensor pose are read once per sample (after its last physics
+  step), the joint state and the contacts once per servo period.
+* Time is an integer: ``time_ns = step_count * servo_period_ns`` (``10**9 / servo_rate_hz``
+  must be an integer); F/T sample ``s`` (counted from the last reset, 1-based) is stamped
+  ``s * 10**9 // ft_rate_hz`` (floor of the exact instant; the last sample of a period is
+  stamped exactly ``time_ns``).
+
+Wall and contact
+----------------
+* The true wall is the nominal one moved towards the robot by ``zeta_m``
+  (``Wall.shifted_towards_robot``). ``wall.urdf``'s origin is a point of its face and its
+  +x the normal ``n`` into the plate; it is placed at ``(d_true, 0) + r n`` (``r`` the tip
+  radius) at the tip-centre height, yawed by ``alpha``, so that ``phi_true(x) = 0`` means the
+  tip sphere touches the face (docs/conventions.md).
+* The compliance of the end-effector assembly (paper Sec. 4.2: "the tip seems to go into
+  the surface") is the tip's contact stiffness and damping (pybullet's soft contact, an
+  implicit spring-damper between tip and wall); the wall keeps Bullet's rigid defaults
+  (its damping of 0.1 N s/m adds to the tip's). Bullet combines restitution and friction
+  as products, so the wall gets restitution 1 and friction 1 and the tip carries the
+  configured values. ``restitutionVelocityThreshold`` is lowered from 0.2 m/s to 1 mm/s so
+  that restitution is not switched off at the paper's slow impact speeds.
+* With a soft contact the rebound is set mainly by the contact damping, not by Bullet's
+  restitution. Measured rebound ratio (outgoing / incoming normal speed, 0.1 m/s, zero
+  torque, tip effective mass 2.1 kg, k = 1.5e4 N/m): c = 50 N s/m, e = 0.5: 0.61 (0.60 at
+  0.02 m/s, 0.61 at 0.2 m/s); c = 50, e = 0: 0.66; c = 0, e = 0.5: 0.98; c = 100,
+  e = 0.5: 0.41. The ratio depends on the posture through the effective mass (0.58 at
+  1.9 kg, 0.70 at 4.2 kg).
+* Ground truth (end of each servo period): ``normal_force_n`` is the sum over the tip-wall
+  contact points of ``normalForce * (-(n_B . n))`` (``contactNormalOnB`` points from the
+  wall to the tip, i.e. along ``-n``), ``penetration_m = max(0, -min contactDistance)``,
+  ``in_contact = normal_force_n > 0``.
+
+F/T sensor sign (checked against the static balance ``tau = J^T n f``, test_plant.py)
+------------------------------------------------------------------------------------
+pybullet's ``jointReactionForces`` of ``ft_sensor_joint`` is the wrench that the PARENT
+(link 2) exerts on the child subtree (sensor + tool), in the child's inertial frame, moment
+about its origin (the URDF keeps that frame at the sensor frame; this is checked at
+construction). A tool hanging still reads ``Fz = +m g`` there. The sensor measures the
+opposite wrench (the tool on the sensor, :mod:`surface_following_core.ft_pipeline`), so the
+plant NEGATES all six components. The reading is a true joint reaction: it includes the
+contact forces, the weight and the inertial forces of everything beyond the joint (as a
+real sensor does), the sensor body included (0.3 kg of the 0.8 kg load, as
+``tool_params_from_urdf`` lumps it). It is computed by the solver of the sample's last
+physics step, so it is expressed in the sensor frame at the START of that step, while
+``R_base_sensor`` is the pose at the sample instant (the end of the step, as the encoders
+see it): the two differ by ``|qd1 + qd2| dt`` (6e-5 rad at 0.5 rad/s, 2e-3 rad at the
+speed limit).
+
+Actuator limits and brake (:mod:`surface_following.sim.actuator_safety`)
+--------------------------------------------------------------------
+* Torque: every command is saturated at ``torque_limits_nm`` (counted per joint).
+* Speed: pybullet does not enforce URDF velocity limits under torque control; the drives
+  do, with a speed governor on the encoder velocity of the previous period: while a joint
+  runs faster than ``velocity_limit_radps``, its torque along the motion is at most
+  ``-D (|qd_measured| - v_limit)`` (``D = brake_damping_nms_per_rad``), i.e. a torque that
+  would accelerate it further is replaced by one that brakes it back to the limit (counted
+  per joint, ``speed_limited``). Below the limit nothing changes. The velocity itself is
+  not clamped: the servo periods that end with true ``|qd| > velocity_limit_radps`` are
+  counted and flagged as before (the governor acts one period late, through the filter).
+  (pybullet's own ``maxJointVelocity`` cap, 100 rad/s = 5.3 x the limit, is left.)
+* Brake: :meth:`ArmPlant.safe_torque` is the motor brake ``sat(-D qd_measured)`` for the
+  next period, the torque ``arm_sim`` applies instead of a rejected command and after a
+  watchdog trip or a stop request.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from surface_following.sim.actuator_safety import brake_torque, govern_speed
+from surface_following.sim.plant_sensors import Encoder, FtSensorModel
+from surface_following_core.constraint import Wall
+from surface_following_core.errors import (
+    ConfigError,
+    NonFiniteError,
+    ReachError,
+    ShapeError,
+    SurfaceFollowingError,
+)
+from surface_following_core.kinematics import forward
+from surface_following_core.params import ArmParams
+from surface_following_core.urdf import (
+    JointLimits,
+    arm_from_urdf,
+    joint_limits_from_urdf,
+    tip_radius_from_urdf,
+    tool_params_from_urdf,
+)
+from surface_following_core.validation import (
+    as_vector,
+    finite_scalar,
+    in_range,
+    non_negative,
+    positive,
+)
+
+NS_PER_S = 1_000_000_000
+#: Bullet's default (0.2 m/s) would switch restitution off at the paper's impact speeds.
+RESTITUTION_VELOCITY_THRESHOLD_MPS = 1e-3
+
+_JOINT_NAMES = ("joint1", "joint2")
+_SENSOR_JOINT = "ft_sensor_joint"
+_TIP_LINK = "tool_link"
+
+
+def _int(name: str, value: object, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ConfigError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _real(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{name} must be a real number, got {value!r}")
+    return finite_scalar(name, value)
+
+
+def _tuple(name: str, value: object, size: int) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes)):
+        raise ConfigError(f"{name} must be {size} numbers, got {value!r}")
+    try:
+        vector = as_vector(name, value, size)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, SurfaceFollowingError):
+            raise
+        raise ConfigError(f"{name} must be {size} numbers, got {value!r}") from exc
+    return tuple(vector.tolist())
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Configuration of :class:`ArmPlant`; validated at construction.
+
+    Values not from the paper are plausible choices (see the project's docs).
+
+    Attributes:
+        servo_rate_hz: servo rate [Hz], int; ``10**9 / servo_rate_hz`` must be an integer.
+        ft_rate_hz: F/T sample rate [Hz], int multiple of ``servo_rate_hz`` (paper: 3 kHz).
+        physics_substeps: physics steps per F/T sample (int >= 1).
+        wall_d_m: nominal wall position ``d`` [m].
+        wall_alpha_rad: wall angle ``alpha`` [rad], ``|alpha| < pi/2``.
+        zeta_m: constraint uncertainty [m]: true wall = nominal moved towards the robot.
+        restitution: Bullet restitution of the tip, in [0, 1).
+        contact_stiffness_n_per_m: tip compliance (end-effector assembly) [N/m], > 0.
+        contact_damping_ns_per_m: tip contact damping [N s/m], >= 0.
+        lateral_friction: tip-wall Coulomb friction coefficient, in [0, 1].
+        encoder_counts_per_rev: encoder resolution (paper: 156,400).
+        velocity_filter_cutoff_hz: low-pass of the measured joint velocity [Hz]; 0 = the
+            raw backward difference of the encoder counts.
+        ft_force_noise_std_n, ft_moment_noise_std_nm: white noise per axis [N], [N m].
+        ft_bias: electrical offset (6,) [N, N m] at ``ft_reference_temperature_c``.
+        ft_temperature_coefficients_per_k: drift (6,) [N/K, N m/K].
+        ft_reference_temperature_c: sensor temperature at t = 0 [deg C].
+        ft_temperature_rise_k: warm-up ``T(inf) - T(0)`` [K].
+        ft_temperature_time_constant_s: warm-up time constant [s].
+        ft_force_saturation_n, ft_moment_saturation_nm: measuring range per axis.
+        torque_limits_nm: motor torque limits (2,) [N m] (paper: 245, 40).
+        velocity_limit_radps: joint speed limit [rad/s] (paper: 3 rev/s).
+        brake_damping_nms_per_rad: brake damping ``D`` (2,) [N m s/rad], > 0: the safe
+            torque ``-D qd`` and the gain of the speed governor.
+        gravity_mps2: magnitude of gravity [m/s^2], along -z.
+        seed: seed of the F/T noise (int >= 0).
+        q0_rad: initial joint angles (2,) [rad]; the tip must not start inside the wall.
+    """
+
+    servo_rate_hz: int = 1000
+    ft_rate_hz: int = 3000
+    physics_substeps: int = 3
+    wall_d_m: float = 0.55
+    wall_alpha_rad: float = 0.0
+    zeta_m: float = 0.0
+    restitution: float = 0.5
+    contact_stiffness_n_per_m: float = 1.5e4
+    contact_damping_ns_per_m: float = 50.0
+    lateral_friction: float = 0.05
+    encoder_counts_per_rev: int = 156_400
+    velocity_filter_cutoff_hz: float = 0.0
+    ft_force_noise_std_n: float = 0.05
+    ft_moment_noise_std_nm: float = 0.0025
+    ft_bias: tuple[float, float, float, float, float, float] = (
+        1.2,
+        -0.8,
+        2.5,
+        0.04,
+        -0.03,
+        0.01,
+    )
+    ft_temperature_coefficients_per_k: tuple[float, float, float, float, float, float] = (
+        0.02,
+        -0.015,
+        0.05,
+        0.001,
+        -0.0008,
+        0.0005,
+    )
+    ft_reference_temperature_c: float = 25.0
+    ft_temperature_rise_k: float = 4.0
+    ft_temperature_time_constant_s: float = 600.0
+    ft_force_saturation_n: float = 130.0
+    ft_moment_saturation_nm: float = 10.0
+    torque_limits_nm: tuple[float, float] = (245.0, 40.0)
+    velocity_limit_radps: float = 6.0 * math.pi
+    brake_damping_nms_per_rad: tuple[float, float] = (50.0, 5.0)
+    gravity_mps2: float = 9.81
+    seed: int = 0
+    q0_rad: tuple[float, float] = (0.0, 1.5)
+
+    def __post_init__(self) -> None:
+        prefix = "PlantConfig."
+        servo = _int(prefix + "servo_rate_hz", self.servo_rate_hz, 1)
+        if NS_PER_S % servo:
+            raise ConfigError(
+                f"{prefix}servo_rate_hz must divide 10**9 (integer period in ns), got {servo!r}"
+            )
+        ft = _int(prefix + "ft_rate_hz", self.ft_rate_hz, 1)
+        if ft % servo:
+            raise ConfigError(
+                f"{prefix}ft_rate_hz must be an integer multiple of servo_rate_hz={servo}, "
+                f"got {ft!r}"
+            )
+        substeps = _int(prefix + "physics_substeps", self.physics_substeps, 1)
+        if substeps > 100:
+            raise ConfigError(f"{prefix}physics_substeps must be <= 100, got {substeps!r}")
+        d = positive(prefix + "wall_d_m", _real(prefix + "wall_d_m", self.wall_d_m))
+        alpha = _real(prefix + "wall_alpha_rad", self.wall_alpha_rad)
+        if not abs(alpha) < 0.5 * math.pi:
+            raise ConfigError(f"{prefix}wall_alpha_rad must satisfy |alpha| < pi/2, got {alpha!r}")
+        zeta = _real(prefix + "zeta_m", self.zeta_m)
+        if d - zeta / math.cos(alpha) <= 0.0:
+            raise ConfigError(
+                f"{prefix}zeta_m={zeta!r} moves the wall (d={d}, alpha={alpha}) through the "
+                "robot base (d_true <= 0)"
+            )
+        restitution = _real(prefix + "restitution", self.restitution)
+        if not 0.0 <= restitution < 1.0:
+            raise ConfigError(f"{prefix}restitution must be in [0, 1), got {restitution!r}")
+        values: dict[str, object] = {
+            "servo_rate_hz": servo,
+            "ft_rate_hz": ft,
+            "physics_substeps": substeps,
+            "wall_d_m": d,
+            "wall_alpha_rad": alpha,
+            "zeta_m": zeta,
+            "restitution": restitution,
+        }
+        for name in (
+            "contact_stiffness_n_per_m",
+            "ft_force_saturation_n",
+            "ft_moment_saturation_nm",
+            "ft_temperature_time_constant_s",
+            "velocity_limit_radps",
+            "gravity_mps2",
+        ):
+            values[name] = positive(prefix + name, _real(prefix + name, getattr(self, name)))
+        for name in (
+            "contact_damping_ns_per_m",
+            "ft_force_noise_std_n",
+            "ft_moment_noise_std_nm",
+            "velocity_filter_cutoff_hz",
+        ):
+            values[name] = non_negative(prefix + name, _real(prefix + name, getattr(self, name)))
+        values["lateral_friction"] = in_range(
+            prefix + "lateral_friction",
+            _real(prefix + "lateral_friction", self.lateral_friction),
+            0.0,
+            1.0,
+        )
+        if values["velocity_filter_cutoff_hz"] >= 0.5 * servo:
+            raise ConfigError(
+                f"{prefix}velocity_filter_cutoff_hz must be below the servo Nyquist rate "
+                f"{0.5 * servo:g} Hz, got {self.velocity_filter_cutoff_hz!r}"
+            )
+        for name in (
+            "ft_reference_temperature_c",
+            "ft_temperature_rise_k",
+        ):
+            values[name] = _real(prefix + name, getattr(self, name))
+        values["encoder_counts_per_rev"] = _int(
+            prefix + "encoder_counts_per_rev", self.encoder_counts_per_rev, 1
+        )
+        values["seed"] = _int(prefix + "seed", self.seed, 0)
+        values["ft_bias"] = _tuple(prefix + "ft_bias", self.ft_bias, 6)
+        values["ft_temperature_coefficients_per_k"] = _tuple(
+            prefix + "ft_temperature_coefficients_per_k", self.ft_temperature_coefficients_per_k, 6
+        )
+        limits = _tuple(prefix + "torque_limits_nm", self.torque_limits_nm, 2)
+        for i, limit in enumerate(limits):
+            if limit <= 0.0:
+                raise ConfigError(f"{prefix}torque_limits_nm[{i}] must be > 0, got {limit!r}")
+        values["torque_limits_nm"] = limits
+        damping = _tuple(prefix + "brake_damping_nms_per_rad", self.brake_damping_nms_per_rad, 2)
+        for i, value in enumerate(damping):
+            if value <= 0.0:
+                raise ConfigError(
+                    f"{prefix}brake_damping_nms_per_rad[{i}] must be > 0, got {value!r}"
+                )
+        values["brake_damping_nms_per_rad"] = damping
+        values["q0_rad"] = _tuple(prefix + "q0_rad", self.q0_rad, 2)
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+
+    @property
+    def ft_samples_per_step(self) -> int:
+        """F/T samples per servo period: ``ft_rate_hz // servo_rate_hz``."""
+        return self.ft_rate_hz // self.servo_rate_hz
+
+    @property
+    def servo_period_ns(self) -> int:
+        """Servo period [ns] (exact)."""
+        return NS_PER_S // self.servo_rate_hz
+
+    @property
+    def physics_dt_s(self) -> float:
+        """Physics time step [s]: ``1 / (ft_rate_hz physics_substeps)``."""
+        return 1.0 / (self.ft_rate_hz * self.physics_substeps)
+
+    @property
+    def nominal_wall(self) -> Wall:
+        """The wall the controller is told about."""
+        return Wall(d_m=self.wall_d_m, alpha_rad=self.wall_alpha_rad)
+
+    @property
+    def true_wall(self) -> Wall:
+        """The real wall: nominal moved towards the robot by ``zeta_m``."""
+        return self.nominal_wall.shifted_towards_robot(self.zeta_m)
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """Everything one :meth:`ArmPlant.step` produces; arrays are fresh copies.
+
+    Attributes:
+        time_ns: simulation time at the end of the servo period [ns].
+        q_rad, qd_radps: true joint state at the end of the period, shape (2,).
+        q_measured_rad: ``q`` quantised to encoder counts, shape (2,).
+        qd_measured_radps: backward difference of the counts over the period (optionally
+            low-passed, ``PlantConfig.velocity_filter_cutoff_hz``), shape (2,).
+        encoder_counts: shape (2,), int64.
+        tau_applied_nm: torque applied during the period (after saturation), shape (2,).
+        torque_saturated: per joint, True if the command was clipped, shape (2,) bool.
+        speed_limited: per joint, True if the speed governor changed the torque, (2,) bool.
+        velocity_limit_exceeded: per joint, ``|qd| > velocity_limit_radps``, shape (2,) bool.
+        ft_raw: raw F/T samples taken during the period, (n, 6) [N, N m], sensor frame,
+            the tool's wrench on the sensor plus bias, drift, noise, saturation.
+        ft_time_ns: their instants [ns], (n,) int64.
+        ft_temperature_c: sensor temperature at each sample [deg C], (n,).
+        ft_rotation_base_sensor: ``R_base_sensor`` at each sample, (n, 3, 3).
+        ft_saturated: per sample, True if a channel was clipped, (n,) bool.
+        in_contact: the wall pushes the tip (``normal_force_n > 0``).
+        normal_force_n: the wall's push on the tip along ``-n`` [N], >= 0.
+        penetration_m: depth of the tip sphere in the wall face [m], >= 0.
+        tip_position_m: tip-sphere centre ``x(q)`` in base [m], shape (2,).
+        phi_true_m: ``phi`` of the tip centre w.r.t. the TRUE wall [m].
+    """
+
+    time_ns: int
+    q_rad: np.ndarray
+    qd_radps: np.ndarray
+    q_measured_rad: np.ndarray
+    qd_measured_radps: np.ndarray
+    encoder_counts: np.ndarray
+    tau_applied_nm: np.ndarray
+    torque_saturated: np.ndarray
+    speed_limited: np.ndarray
+    velocity_limit_exceeded: np.ndarray
+    ft_raw: np.ndarray
+    ft_time_ns: np.ndarray
+    ft_temperature_c: np.ndarray
+    ft_rotation_base_sensor: np.ndarray
+    ft_saturated: np.ndarray
+    in_contact: bool
+    normal_force_n: float
+    penetration_m: float
+    tip_position_m: np.ndarray
+    phi_true_m: float
+
+
+@dataclass(frozen=True)
+class ContactState:
+    """Tip-wall contact ground truth (see the module docstring)."""
+
+    in_contact: bool
+    normal_force_n: float
+    penetration_m: float
+    points: int
+
+
+def _rotation_from_quaternion(x: float, y: float, z: float, w: float) -> list[float]:
+    """Row-major 3x3 rotation of a unit quaternion ``(x, y, z, w)``."""
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return [
+        1.0 - 2.0 * (yy + zz),
+        2.0 * (xy - wz),
+        2.0 * (xz + wy),
+        2.0 * (xy + wz),
+        1.0 - 2.0 * (xx + zz),
+        2.0 * (yz - wx),
+        2.0 * (xz - wy),
+        2.0 * (yz + wx),
+        1.0 - 2.0 * (xx + yy),
+    ]
+
+
+class ArmPlant:
+    """pybullet simulation of the arm, its sensors and the wall (module docstring)."""
+
+    def __init__(
+        self,
+        config: PlantConfig,
+        urdf_path: str | os.PathLike[str],
+        wall_urdf_path: str | os.PathLike[str],
+    ) -> None:
+        """Load the arm and the wall in a private pybullet DIRECT client; reset to ``q0``.
+
+        Raises:
+            ConfigError: bad config, a missing or unsuitable URDF.
+            ReachError: if ``config.q0_rad`` puts the tip inside the true wall.
+        """
+        if not isinstance(config, PlantConfig):
+            raise ConfigError(f"config must be a PlantConfig, got {config!r}")
+        self._config = config
+        arm_file = os.fspath(urdf_path)
+        wall_file = os.fspath(wall_urdf_path)
+        for name, path in (("urdf_path", arm_file), ("wall_urdf_path", wall_file)):
+            if not os.path.isfile(path):
+                raise ConfigError(f"{name} is not a file: {path!r}")
+
+        # The core reads the same URDF: the planar model, the sensor load, the tip, limits.
+        self._arm_params = arm_from_urdf(arm_file)
+        self._tool_mass_kg, tool_com = tool_params_from_urdf(arm_file)
+        self._tool_com = tuple(float(v) for v in tool_com)
+        self._tip_radius_m = tip_radius_from_urdf(arm_file)
+        self._joint_limits = joint_limits_from_urdf(arm_file)
+        self._nominal_wall = config.nominal_wall
+        self._true_wall = config.true_wall
+
+        self._n_samples = config.ft_samples_per_step
+        self._period_ns = config.servo_period_ns
+        self._encoder = Encoder(
+            config.encoder_counts_per_rev,
+            1.0 / config.servo_rate_hz,
+            config.velocity_filter_cutoff_hz,
+        )
+        self._ft_model = FtSensorModel(
+            bias=config.ft_bias,
+            temperature_coefficients_per_k=config.ft_temperature_coefficients_per_k,
+            force_noise_std_n=config.ft_force_noise_std_n,
+            moment_noise_std_nm=config.ft_moment_noise_std_nm,
+            force_saturation_n=config.ft_force_saturation_n,
+            moment_saturation_nm=config.ft_moment_saturation_nm,
+            reference_temperature_c=config.ft_reference_temperature_c,
+            temperature_rise_k=config.ft_temperature_rise_k,
+            temperature_time_constant_s=config.ft_temperature_time_constant_s,
+            seed=config.seed,
+        )
+        self._t1_limit, self._t2_limit = config.torque_limits_nm
+        self._v_limit = config.velocity_limit_radps
+        self._damping = config.brake_damping_nms_per_rad
+        self._qd_measured = (0.0, 0.0)
+
+        cid = p.connect(p.DIRECT)
+        if cid < 0:
+            raise SurfaceFollowingError("pybullet could not open a DIRECT client")
+        self._cid = cid
+        self._finalizer = weakref.finalize(self, _disconnect, cid)
+        try:
+            self._build(arm_file, wall_file)
+        except BaseException:
+            self.close()
+            raise
+        self.reset(config.q0_rad)
+
+    # -- construction -------------------------------------------------------------------
+
+    def _build(self, arm_file: str, wall_file: str) -> None:
+        config = self._config
+        cid = self._cid
+        p.setGravity(0.0, 0.0, -config.gravity_mps2, physicsClientId=cid)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=config.physics_dt_s,
+            numSubSteps=1,
+            restitutionVelocityThreshold=RESTITUTION_VELOCITY_THRESHOLD_MPS,
+            physicsClientId=cid,
+        )
+        try:
+            arm = p.loadURDF(
+                arm_file,
+                basePosition=(0.0, 0.0, 0.0),
+                useFixedBase=True,
+                flags=p.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=cid,
+            )
+            wall = p.loadURDF(wall_file, useFixedBase=True, physicsClientId=cid)
+        except p.error as exc:
+            raise ConfigError(f"pybullet cannot load {arm_file!r} / {wall_file!r}: {exc}") from exc
+        self._arm = arm
+        self._wall_body = wall
+
+        joints: dict[str, int] = {}
+        links: dict[str, int] = {}
+        for index in range(p.getNumJoints(arm, physicsClientId=cid)):
+            info = p.getJointInfo(arm, index, physicsClientId=cid)
+            joints[info[1].decode()] = index
+            links[info[12].decode()] = index
+        for name in (*_JOINT_NAMES, _SENSOR_JOINT):
+            if name not in joints:
+                raise ConfigError(f"{arm_file}: pybullet finds no joint {name!r}")
+        if _TIP_LINK not in links:
+            raise ConfigError(f"{arm_file}: pybullet finds no link {_TIP_LINK!r}")
+        self._joints = [joints[name] for name in _JOINT_NAMES]
+        self._sensor = joints[_SENSOR_JOINT]
+        self._tip = links[_TIP_LINK]
+
+        # pybullet reports the joint reaction in the child's inertial frame: it must be the
+        # sensor frame for the raw sample to be in the sensor frame.
+        inertial = p.getDynamicsInfo(arm, self._sensor, physicsClientId=cid)
+        if max(abs(v) for v in inertial[3]) > 1e-12 or abs(inertial[4][3]) < 1.0 - 1e-12:
+            raise ConfigError(
+                f"{arm_file}: the <inertial> origin of the F/T sensor link must be its link "
+                f"frame, got xyz={inertial[3]}, quaternion={inertial[4]}"
+            )
+
+        p.setJointMotorControlArray(
+            arm, self._joints, p.VELOCITY_CONTROL, forces=[0.0, 0.0], physicsClientId=cid
+        )
+        for link in range(-1, p.getNumJoints(arm, physicsClientId=cid)):
+            p.changeDynamics(
+                arm,
+                link,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                jointDamping=0.0,
+                physicsClientId=cid,
+            )
+        p.enableJointForceTorqueSensor(arm, self._sensor, True, physicsClientId=cid)
+        p.changeDynamics(
+            arm,
+            self._tip,
+            contactStiffness=config.contact_stiffness_n_per_m,
+            contactDamping=config.contact_damping_ns_per_m,
+            restitution=config.restitution,
+            lateralFriction=config.lateral_friction,
+            physicsClientId=cid,
+        )
+        p.changeDynamics(wall, -1, restitution=1.0, lateralFriction=1.0, physicsClientId=cid)
+
+        # Tip-centre height: the wall face must be centred on it.
+        for index in self._joints:
+            p.resetJointState(arm, index, 0.0, 0.0, physicsClientId=cid)
+        tip_state = p.getLinkState(
+            arm, self._tip, computeForwardKinematics=True, physicsClientId=cid
+        )
+        self._tip_height_m = float(tip_state[4][2])
+        wall_model = self._true_wall
+        normal = wall_model.normal
+        face = wall_model.point_m + self._tip_radius_m * normal
+        p.resetBasePositionAndOrientation(
+            wall,
+            (float(face[0]), float(face[1]), self._tip_height_m),
+            p.getQuaternionFromEuler((0.0, 0.0, wall_model.alpha_rad)),
+            physicsClientId=cid,
+        )
+        self._n3 = (float(normal[0]), float(normal[1]), 0.0)
+
+    # -- life cycle ---------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Disconnect the pybullet client (idempotent)."""
+        self._finalizer()
+
+    def __enter__(self) -> ArmPlant:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def reset(
+        self,
+        q0: object | None = None,
+        qd0: object | None = None,
+        seed: int | None = None,
+    ) -> StepResult:
+        """Put the arm at ``(q0, qd0)`` (defaults: ``config.q0_rad``, zero), time 0.
+
+        Counters, the encoder filter and the sensor warm-up restart; the F/T noise restarts
+        from ``seed`` (default ``config.seed``). Returns the state at time 0 with no F/T
+        samples.
+
+        Raises:
+            ShapeError, NonFiniteError: for a bad ``q0`` / ``qd0``.
+            ConfigError: if ``q0`` is outside the URDF joint limits.
+            ReachError: if ``q0`` puts the tip inside the true wall.
+        """
+        if seed is not None:
+            _int("seed", seed, 0)
+        q = as_vector("q0", self._config.q0_rad if q0 is None else q0, 2)
+        qd = np.zeros(2) if qd0 is None else as_vector("qd0", qd0, 2)
+        for i, limits in enumerate(self._joint_limits):
+            if not limits.lower_rad <= q[i] <= limits.upper_rad:
+                raise ConfigError(
+                    f"q0[{i}]={float(q[i])!r} is outside the URDF limits "
+                    f"[{limits.lower_rad}, {limits.upper_rad}]"
+                )
+        phi = self._true_wall.phi(forward(self._arm_params, q))
+        if phi > 0.0:
+            raise ReachError(
+                f"q0={q.tolist()} puts the tip {phi * 1e3:.3f} mm inside the true wall"
+            )
+        for i, index in enumerate(self._joints):
+            p.resetJointState(
+                self._arm, index, float(q[i]), float(qd[i]), physicsClientId=self._cid
+            )
+        self._ft_model.reset(seed)
+        self._encoder.reset(q, qd)
+        self._step_count = 0
+        self._sample_count = 0
+        self._torque_saturations = [0, 0]
+        self._velocity_violations = [0, 0]
+        self._speed_limit_events = [0, 0]
+        self._ft_saturations = 0
+        self._qd_measured = (float(qd[0]), float(qd[1]))
+        c1, c2 = self._encoder.counts(q)
+        resolution = self._encoder.resolution_rad
+        # Refresh the contact manifold (no solver pass: forces are zero, depth is geometric).
+        p.performCollisionDetection(physicsClientId=self._cid)
+        contact = self.contact_state()
+        x = forward(self._arm_params, q)
+        self._initial = StepResult(
+            time_ns=0,
+            q_rad=q.copy(),
+            qd_radps=qd.copy(),
+            q_measured_rad=np.array((c1 * resolution, c2 * resolution)),
+            qd_measured_radps=qd.copy(),
+            encoder_counts=np.array((c1, c2), dtype=np.int64),
+            tau_applied_nm=np.zeros(2),
+            torque_saturated=np.zeros(2, dtype=bool),
+            speed_limited=np.zeros(2, dtype=bool),
+            velocity_limit_exceeded=np.abs(qd) > self._v_limit,
+            ft_raw=np.zeros((0, 6)),
+            ft_time_ns=np.zeros(0, dtype=np.int64),
+            ft_temperature_c=np.zeros(0),
+            ft_rotation_base_sensor=np.zeros((0, 3, 3)),
+            ft_saturated=np.zeros(0, dtype=bool),
+            in_contact=contact.in_contact,
+            normal_force_n=contact.normal_force_n,
+            penetration_m=contact.penetration_m,
+            tip_position_m=x,
+            phi_true_m=self._true_wall.phi(x),
+        )
+        return self._initial
+
+    def initial_result(self) -> StepResult:
+        """The state at time 0 of the last reset (no F/T samples), as :meth:`reset` returned."""
+        return self._initial
+
+    # -- the servo step -----------------------------------------------------------------
+
+    def step(self, tau: object) -> StepResult:
+        """Apply ``tau`` (2,) [N m] for one servo period, saturated at the motor limits and
+        limited by the speed governor (module docstring).
+
+        Raises:
+            ShapeError: if ``tau`` is not shape (2,).
+            NonFiniteError: if ``tau`` holds NaN or inf.
+        """
+        if not (isinstance(tau, np.ndarray) and tau.shape == (2,)) and np.shape(tau) != (2,):
+            raise ShapeError(f"tau must have shape (2,), got {np.shape(tau)}: {tau!r}")
+        t1 = float(tau[0])
+        t2 = float(tau[1])
+        if not (math.isfinite(t1) and math.isfinite(t2)):
+            raise NonFiniteError(f"tau must be finite, got [{t1}, {t2}]")
+        l1 = self._t1_limit
+        l2 = self._t2_limit
+        sat1 = abs(t1) > l1
+        sat2 = abs(t2) > l2
+        if sat1:
+            t1 = math.copysign(l1, t1)
+            self._torque_saturations[0] += 1
+        if sat2:
+            t2 = math.copysign(l2, t2)
+            self._torque_saturations[1] += 1
+        forces = (t1, t2)
+        v1, v2 = self._qd_measured
+        limited = (False, False)
+        if abs(v1) > self._v_limit or abs(v2) > self._v_limit:
+            forces, limited = govern_speed(
+                forces, self._qd_measured, self._v_limit, self._damping, (l1, l2)
+            )
+            for j in (0, 1):
+                self._speed_limit_events[j] += limited[j]
+
+        cid = self._cid
+        arm = self._arm
+        joints = self._joints
+        sensor = self._sensor
+        torque_control = p.TORQUE_CONTROL
+        set_motors = p.setJointMotorControlArray
+        step_simulation = p.stepSimulation
+        get_joint_state = p.getJointState
+        get_link_state = p.getLinkState
+        n = self._n_samples
+        wrenches: list[float] = []
+        rotations: list[float] = []
+        substeps = range(self._config.physics_substeps)
+        for _ in range(n):
+            # pybullet clears applied torques after every stepSimulation call.
+            for _ in substeps:
+                set_motors(arm, joints, torque_control, forces=forces, physicsClientId=cid)
+                step_simulation(physicsClientId=cid)
+            wrenches.extend(get_joint_state(arm, sensor, physicsClientId=cid)[2])
+            rotations.extend(
+                _rotation_from_quaternion(
+                    *get_link_state(
+                        arm, sensor, computeForwardKinematics=True, physicsClientId=cid
+                    )[1]
+                )
+            )
+
+        first = self._sample_count + 1
+        self._sample_count += n
+        self._step_count += 1
+        time_ns = self._step_count * self._period_ns
+        ft_rate = self._config.ft_rate_hz
+        sample_ns = [s * NS_PER_S // ft_rate for s in range(first, first + n)]
+        # pybullet gives link 2's wrench on the sensor subtree; the sensor measures its
+        # opposite, the tool's wrench on the sensor.
+        true_wrenches = np.array(wrenches).reshape(n, 6)
+        np.negative(true_wrenches, out=true_wrenches)
+        raw, temperatures, ft_saturated = self._ft_model.measure(
+            true_wrenches, [t * 1e-9 for t in sample_ns]
+        )
+        self._ft_saturations += int(ft_saturated.sum())
+
+        s1, s2 = p.getJointStates(arm, joints, physicsClientId=cid)
+        q = np.array((s1[0], s2[0]))
+        qd = np.array((s1[1], s2[1]))
+        over = np.abs(qd) > self._v_limit
+        if over[0]:
+            self._velocity_violations[0] += 1
+        if over[1]:
+            self._velocity_violations[1] += 1
+        counts, q_meas, qd_meas = self._encoder.measure(q)
+        self._qd_measured = (float(qd_meas[0]), float(qd_meas[1]))
+        contact = self.contact_state()
+        x = forward(self._arm_params, q)
+        return StepResult(
+            time_ns=time_ns,
+            q_rad=q,
+            qd_radps=qd,
+            q_measured_rad=q_meas,
+            qd_measured_radps=qd_meas,
+            encoder_counts=counts,
+            tau_applied_nm=np.array(forces),
+            torque_saturated=np.array((sat1, sat2)),
+            speed_limited=np.array(limited),
+            velocity_limit_exceeded=over,
+            ft_raw=raw,
+            ft_time_ns=np.array(sample_ns, dtype=np.int64),
+            ft_temperature_c=temperatures,
+            ft_rotation_base_sensor=np.array(rotations).reshape(n, 3, 3),
+            ft_saturated=ft_saturated,
+            in_contact=contact.in_contact,
+            normal_force_n=contact.normal_force_n,
+            penetration_m=contact.penetration_m,
+            tip_position_m=x,
+            phi_true_m=self._true_wall.phi(x),
+        )
+
+    def safe_torque(self) -> np.ndarray:
+        """The motor brake for the next period: ``sat(-D qd_measured)`` (2,) [N m], with the
+        encoder velocity of the last period (the one published as the joint velocity)."""
+        return brake_torque(self._qd_measured, self._damping, self._config.torque_limits_nm)
+
+    # -- state and ground truth ---------------------------------------------------------
+
+    def contact_state(self) -> ContactState:
+        """Tip-wall contact from pybullet's contact points of the last physics step."""
+        points = p.getContactPoints(
+            self._arm, self._wall_body, self._tip, -1, physicsClientId=self._cid
+        )
+        if not points:
+            return ContactState(in_contact=False, normal_force_n=0.0, penetration_m=0.0, points=0)
+        nx, ny, _ = self._n3
+        force = 0.0
+        depth = 0.0
+        for point in points:
+            normal_on_wall = point[7]
+            force += point[9] * -(normal_on_wall[0] * nx + normal_on_wall[1] * ny)
+            depth = max(depth, -point[8])
+        force = max(force, 0.0)
+        return ContactState(
+            in_contact=force > 0.0,
+            normal_force_n=force,
+            penetration_m=depth,
+            points=len(points),
+        )
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """True ``(q (2,) [rad], qd (2,) [rad/s])`` now."""
+        s1, s2 = p.getJointStates(self._arm, self._joints, physicsClientId=self._cid)
+        return np.array((s1[0], s2[0])), np.array((s1[1], s2[1]))
+
+    def ft_wrench_noiseless(self) -> np.ndarray:
+        """True wrench (6,) [N, N m] the tool exerts on the sensor, sensor frame, now.
+
+        The raw sample without bias, drift, noise and saturation (of the last physics step).
+        """
+        reaction = p.getJointState(self._arm, self._sensor, physicsClientId=self._cid)[2]
+        return -np.array(reaction)
+
+    def sensor_rotation(self) -> np.ndarray:
+        """``R_base_sensor`` (3, 3) now."""
+        state = p.getLinkState(
+            self._arm, self._sensor, computeForwardKinematics=True, physicsClientId=self._cid
+        )
+        return np.array(_rotation_from_quaternion(*state[1])).reshape(3, 3)
+
+    def tip_position_pybullet(self) -> np.ndarray:
+        """Tip-sphere centre (3,) [m] in base as pybullet's forward kinematics places it."""
+        state = p.getLinkState(
+            self._arm, self._tip, computeForwardKinematics=True, physicsClientId=self._cid
+        )
+        return np.array(state[4])
+
+    def true_arm_params(self) -> ArmParams:
+        """The arm's true planar model ``(l1, l2, beta)`` from the URDF."""
+        return self._arm_params
+
+    @property
+    def config(self) -> PlantConfig:
+        """The plant's configuration."""
+        return self._config
+
+    @property
+    def true_wall(self) -> Wall:
+        """The wall the tip actually meets (nominal moved by ``zeta_m``)."""
+        return self._true_wall
+
+    @property
+    def nominal_wall(self) -> Wall:
+        """The nominal wall of the configuration."""
+        return self._nominal_wall
+
+    @property
+    def tool_mass_kg(self) -> float:
+        """Load carried by the F/T sensor (sensor body + tool) [kg], from the URDF."""
+        return self._tool_mass_kg
+
+    @property
+    def tool_com_in_sensor_m(self) -> tuple[float, float, float]:
+        """COM of that load in the sensor frame [m], from the URDF."""
+        return self._tool_com  # type: ignore[return-value]
+
+    @property
+    def tip_radius_m(self) -> float:
+        """Radius of the tool's tip sphere [m]."""
+        return self._tip_radius_m
+
+    @property
+    def joint_limits(self) -> tuple[JointLimits, JointLimits]:
+        """URDF limits of joint1 and joint2."""
+        return self._joint_limits
+
+    @property
+    def time_ns(self) -> int:
+        """Simulation time [ns] since the last reset."""
+        return self._step_count * self._period_ns
+
+    @property
+    def step_count(self) -> int:
+        """Servo periods since the last reset."""
+        return self._step_count
+
+    @property
+    def torque_saturation_count(self) -> tuple[int, int]:
+        """Per joint, the servo periods whose torque command was clipped."""
+        return (self._torque_saturations[0], self._torque_saturations[1])
+
+    @property
+    def speed_limit_count(self) -> tuple[int, int]:
+        """Per joint, the servo periods whose torque the speed governor changed."""
+        return (self._speed_limit_events[0], self._speed_limit_events[1])
+
+    @property
+    def velocity_limit_count(self) -> tuple[int, int]:
+        """Per joint, the servo periods that ended with ``|qd| > velocity_limit_radps``."""
+        return (self._velocity_violations[0], self._velocity_violations[1])
+
+    @property
+    def ft_saturation_count(self) -> int:
+        """F/T samples with at least one clipped channel."""
+        return self._ft_saturations
+
+
+def _disconnect(cid: int) -> None:
+    with contextlib.suppress(p.error):  # already disconnected
+        p.disconnect(physicsClientId=cid)

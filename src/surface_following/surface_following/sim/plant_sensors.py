@@ -1,0 +1,187 @@
+"""Sensor models of the simulated arm: joint encoders and the six-axis F/T sensor.
+
+Pure numpy (no pybullet): :mod:`surface_following.sim.plant` feeds them the simulator's true
+values.
+
+Encoders (NSK Megatorque, paper Sec. 4.1: 156,400 counts/rev)
+--------------------------------------------------------------
+``counts = round(q / res)`` with ``res = 2 pi / counts_per_rev`` (absolute encoder, count 0 at
+``q = 0``, round half to even), ``q_measured = counts * res``. The measured velocity is the
+backward difference of the counts over one servo period, ``(counts_k - counts_{k-1}) res / T``
+(resolution ``res / T``: 0.0402 rad/s at 1 kHz), optionally smoothed by a first-order
+low-pass ``y += a (x - y)``, ``a = 1 - exp(-2 pi f_c T)``; ``f_c = 0`` disables the filter.
+
+F/T sensor
+----------
+One raw sample [N, N m], in the sensor frame, is
+
+    raw = clip(W + bias + k (T(t) - T_ref) + noise, -S, S)
+
+with ``W`` the true wrench the tool exerts on the sensor (moment about the sensor origin;
+the sign convention of :mod:`surface_following_core.ft_pipeline`), ``noise`` white Gaussian
+from a seeded ``numpy.random.Generator`` and ``S`` the force / moment saturation per axis.
+The sensor warms up after power-on: ``T(t) = T_ref + rise (1 - exp(-t / tau))``, so ``T(0)``
+is the reference temperature at which ``bias`` holds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from surface_following_core.errors import ConfigError, ShapeError
+from surface_following_core.validation import as_vector, finite_scalar, non_negative, positive
+
+
+def _positive_int(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+        raise ConfigError(f"{name} must be an int > 0, got {value!r}")
+    return int(value)
+
+
+class Encoder:
+    """Quantised joint positions and the finite-difference velocity of a 2-joint arm."""
+
+    def __init__(self, counts_per_rev: int, period_s: float, velocity_cutoff_hz: float) -> None:
+        """Args:
+        counts_per_rev: encoder counts per joint revolution (> 0).
+        period_s: servo period [s] between two :meth:`measure` calls (> 0).
+        velocity_cutoff_hz: first-order low-pass cutoff [Hz] of the measured velocity,
+            0 disables it; must be below the Nyquist rate ``1 / (2 period_s)``.
+        """
+        self._counts_per_rev = _positive_int("counts_per_rev", counts_per_rev)
+        self._period_s = positive("period_s", period_s)
+        cutoff = non_negative("velocity_cutoff_hz", velocity_cutoff_hz)
+        if cutoff >= 0.5 / self._period_s:
+            raise ConfigError(
+                f"velocity_cutoff_hz must be below the Nyquist rate {0.5 / self._period_s:g} "
+                f"Hz, got {velocity_cutoff_hz!r}"
+            )
+        self._resolution = 2.0 * math.pi / self._counts_per_rev
+        self._alpha = 1.0 if cutoff == 0.0 else 1.0 - math.exp(-2.0 * math.pi * cutoff * period_s)
+        self._gain = self._resolution / self._period_s
+        self._previous = (0, 0)
+        self._velocity = [0.0, 0.0]
+
+    @property
+    def resolution_rad(self) -> float:
+        """One count [rad]: ``2 pi / counts_per_rev``."""
+        return self._resolution
+
+    def counts(self, q: np.ndarray) -> tuple[int, int]:
+        """Encoder counts of the joint angles ``q`` [rad], shape (2,)."""
+        inv = 1.0 / self._resolution
+        return round(float(q[0]) * inv), round(float(q[1]) * inv)
+
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Start from the true state ``(q, qd)``: counts of ``q``, filter state ``qd``."""
+        self._previous = self.counts(q)
+        self._velocity = [float(qd[0]), float(qd[1])]
+
+    def measure(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One servo-period reading: ``(counts (2,) int64, q_measured (2,), qd_measured (2,))``."""
+        c1, c2 = self.counts(q)
+        p1, p2 = self._previous
+        self._previous = (c1, c2)
+        a = self._alpha
+        v = self._velocity
+        v[0] += a * ((c1 - p1) * self._gain - v[0])
+        v[1] += a * ((c2 - p2) * self._gain - v[1])
+        res = self._resolution
+        return (
+            np.array((c1, c2), dtype=np.int64),
+            np.array((c1 * res, c2 * res)),
+            np.array(v),
+        )
+
+
+class FtSensorModel:
+    """Bias, temperature drift, Gaussian noise and saturation of the six-axis F/T sensor."""
+
+    def __init__(
+        self,
+        *,
+        bias: object,
+        temperature_coefficients_per_k: object,
+        force_noise_std_n: float,
+        moment_noise_std_nm: float,
+        force_saturation_n: float,
+        moment_saturation_nm: float,
+        reference_temperature_c: float,
+        temperature_rise_k: float,
+        temperature_time_constant_s: float,
+        seed: int,
+    ) -> None:
+        """Args (all validated):
+        bias: electrical offset (6,) [N, N m] at ``reference_temperature_c``.
+        temperature_coefficients_per_k: drift (6,) [N/K, N m/K].
+        force_noise_std_n, moment_noise_std_nm: noise standard deviation per axis (>= 0).
+        force_saturation_n, moment_saturation_nm: measuring range per axis (> 0).
+        reference_temperature_c: sensor temperature at t = 0 [deg C].
+        temperature_rise_k: warm-up ``T(inf) - T(0)`` [K] (any sign).
+        temperature_time_constant_s: warm-up time constant [s] (> 0).
+        seed: seed of the noise generator (int >= 0).
+        """
+        self._bias = as_vector("bias", bias, 6)
+        self._k = as_vector("temperature_coefficients_per_k", temperature_coefficients_per_k, 6)
+        force_std = non_negative("force_noise_std_n", force_noise_std_n)
+        moment_std = non_negative("moment_noise_std_nm", moment_noise_std_nm)
+        self._std = np.array([force_std] * 3 + [moment_std] * 3)
+        force_sat = positive("force_saturation_n", force_saturation_n)
+        moment_sat = positive("moment_saturation_nm", moment_saturation_nm)
+        self._saturation = np.array([force_sat] * 3 + [moment_sat] * 3)
+        self._t_ref = finite_scalar("reference_temperature_c", reference_temperature_c)
+        self._rise = finite_scalar("temperature_rise_k", temperature_rise_k)
+        self._tau = positive("temperature_time_constant_s", temperature_time_constant_s)
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ConfigError(f"seed must be an int >= 0, got {seed!r}")
+        self._seed = int(seed)
+        self._rng = np.random.default_rng(self._seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Restart the noise sequence from ``seed`` (default: the constructor's seed)."""
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ConfigError(f"seed must be an int >= 0, got {seed!r}")
+            self._seed = int(seed)
+        self._rng = np.random.default_rng(self._seed)
+
+    def temperature_c(self, time_s: float) -> float:
+        """Sensor temperature [deg C] at ``time_s`` [s] after power-on."""
+        return self._t_ref + self._rise * (1.0 - math.exp(-time_s / self._tau))
+
+    def drift(self, temperature_c: float) -> np.ndarray:
+        """Temperature drift (6,) [N, N m] at ``temperature_c``: ``k (T - T_ref)``."""
+        return self._k * (temperature_c - self._t_ref)
+
+    def measure(
+        self, true_wrenches: np.ndarray, times_s: list[float]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Raw samples of the true wrenches.
+
+        Args:
+            true_wrenches: (n, 6) [N, N m], the tool's wrench on the sensor, sensor frame.
+            times_s: the n sample instants [s].
+
+        Returns:
+            ``(raw (n, 6), temperatures_c (n,), saturated (n,) bool)``; ``saturated`` marks
+            samples with at least one clipped channel.
+        """
+        n = len(times_s)
+        if true_wrenches.shape != (n, 6):
+            raise ShapeError(f"true_wrenches must have shape ({n}, 6), got {true_wrenches.shape}")
+        t_ref = self._t_ref
+        rise = self._rise
+        inv_tau = 1.0 / self._tau
+        temperatures = np.array([t_ref + rise * (1.0 - math.exp(-t * inv_tau)) for t in times_s])
+        raw = self._rng.standard_normal((n, 6))
+        raw *= self._std
+        raw += true_wrenches
+        raw += self._bias
+        raw += (temperatures - t_ref)[:, None] * self._k
+        over = np.abs(raw) > self._saturation
+        if over.any():
+            np.clip(raw, -self._saturation, self._saturation, out=raw)
+            return raw, temperatures, over.any(axis=1)
+        return raw, temperatures, np.zeros(n, dtype=bool)

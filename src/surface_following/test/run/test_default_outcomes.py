@@ -1,0 +1,81 @@
+"""The default sweep's headline outcomes, pinned: a change that moves them fails and says how.
+
+The paper's six runs (ζ = 0, 2.5, 5 mm × direct switch, transition control; three cycles;
+config/paper.yaml) on the in-process engine, which equals the node graph step for step
+(test/test_graph_lockstep.py), with the report's own metric definitions (``grid.run_case``
+→ ``report.signal_metrics``). The pinned values are what `./sf experiment` measured on
+2026-12-17 at commit 912b470 (docs/results.md); the verdicts of the paper's claims at the
+default follow from them. If a deliberate change moves them, re-measure and re-pin here
+and in docs/results.md together.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+
+import pytest
+
+from surface_following.analysis import report
+from surface_following.run import grid, inprocess
+
+# (ζ [mm], mode): contact losses per cycle, L2 [N·s½], peak impact force [N], phases
+PINNED = {
+    (0.0, "direct"): ([0, 0, 0], 7.819, 85.4, ["FREE", "CONSTRAINED"]),
+    (0.0, "transition"): ([0, 0, 0], 7.819, 85.4, ["FREE", "CONSTRAINED"]),
+    (2.5, "direct"): ([0, 0, 0], 5.523, 65.7, ["FREE", "CONSTRAINED"]),
+    (2.5, "transition"): ([2], 162.463, 155.0, ["FREE", "TRANSITION", "CONSTRAINED", "SAFE_STOP"]),
+    (5.0, "direct"): ([1, 1, 1], 9.509, 93.6, ["FREE", "CONSTRAINED"]),
+    (5.0, "transition"): ([4, 4, 4], 33.758, 93.6, ["FREE", "TRANSITION", "CONSTRAINED"]),
+}
+RELATIVE = 0.02  # 2 %: the runs are deterministic; this only absorbs a platform's last digits
+
+
+@pytest.fixture(scope="module")
+def rows() -> dict[tuple[float, str], dict]:
+    axes = grid.ordered_axes(
+        [grid.parse_axis("zeta_mm=0,2.5,5"), grid.parse_axis("mode=direct,transition")]
+    )
+    cases = grid.plan(inprocess.default_params_file(), [], axes)
+    with ProcessPoolExecutor(2) as pool:
+        results = list(pool.map(grid.run_case, [case.payload() for case in cases]))
+    table = {}
+    for result in results:
+        row = result["row"]
+        assert row["error"] is None, result["traceback"]
+        table[(row["zeta_mm"], row["mode"])] = row
+    return table
+
+
+@pytest.mark.parametrize("case", list(PINNED), ids=[f"{z:g}mm_{m}" for z, m in PINNED])
+def test_default_run_outcome_is_pinned(rows, case) -> None:
+    losses, l2, peak, phases = PINNED[case]
+    row = rows[case]
+    assert row["contact_losses_by_cycle"] == losses, (
+        f"{case}: losses {row['contact_losses_by_cycle']} != pinned {losses}"
+    )
+    for name, pinned in (("l2_force_error_n_sqrt_s", l2), ("peak_impact_force_n", peak)):
+        change = row[name] / pinned - 1.0
+        assert abs(change) < RELATIVE, (
+            f"{case}: {name} {row[name]:.3f} is {change:+.1%} off the pinned {pinned}"
+        )
+    assert [
+        p for p in ("FREE", "TRANSITION", "CONSTRAINED", "SAFE_STOP") if p in row["phases_reached"]
+    ] == phases
+
+
+def test_paper_claims_at_the_default_are_decided_as_pinned(rows) -> None:
+    metrics = [
+        {
+            "run": f"{z:g}_{m}",
+            "zeta_mm": z,
+            "mode": m,
+            "bounces_by_cycle": row["contact_losses_by_cycle"],
+            "max_bounces_per_cycle": max(row["contact_losses_by_cycle"]),
+            "l2_force_error_n_sqrt_s": row["l2_force_error_n_sqrt_s"],
+        }
+        for (z, m), row in rows.items()
+    ]
+    verdicts = {claim.key: claim.verdict for claim in report.check_claims(metrics)}
+    # a: transition rebounds 2-4 times per cycle, the direct switch once: not reproduced;
+    # b: transition's L2 is larger at both ζ; c: at ζ = 0 the modes are identical
+    assert verdicts == {"a": "no", "b": "no", "c": "yes"}
