@@ -46,7 +46,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from surface_following.bags import bagio
 from surface_following.bags.bagio import REPAIRED_KEY
-from surface_following.graph.topic_names import (
+from surface_following.graph.contract import (
     ARM_SAFETY,
     BETA_HAT,
     CLOCK,

@@ -1,4 +1,4 @@
-"""Topic names, types and QoS of the graph (README, 'Interfaces')."""
+"""The graph's topics for rclpy: message classes and QoS profiles, from ``contract.py``."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import String
 
-from surface_following.graph.qos import LATCHED, LOCKSTEP
-from surface_following.graph.topic_names import (
+from surface_following.graph import contract
+from surface_following.graph.contract import (
     ARM_SAFETY,
     BETA_HAT,
     CLOCK,
@@ -31,6 +31,7 @@ from surface_following.graph.topic_names import (
     TRUE_TIP,
     WALL_ESTIMATE,
 )
+from surface_following.graph.qos import LATCHED, LOCKSTEP
 
 __all__ = [
     "ARM_SAFETY",
@@ -57,37 +58,26 @@ __all__ = [
     "missing_matches",
 ]
 
+MESSAGE_TYPES: dict[str, type] = {
+    "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray,
+    "geometry_msgs/msg/PointStamped": PointStamped,
+    "geometry_msgs/msg/PoseStamped": PoseStamped,
+    "geometry_msgs/msg/Vector3Stamped": Vector3Stamped,
+    "geometry_msgs/msg/WrenchStamped": WrenchStamped,
+    "rosgraph_msgs/msg/Clock": Clock,
+    "sensor_msgs/msg/JointState": JointState,
+    "sensor_msgs/msg/Temperature": Temperature,
+    "std_msgs/msg/String": String,
+}
+PROFILES: dict[str, QoSProfile] = {"lockstep": LOCKSTEP, "latched": LATCHED}
 
 # Every topic the graph publishes: (message type, QoS it is published with).
 GRAPH: dict[str, tuple[type, QoSProfile]] = {
-    CLOCK: (Clock, LOCKSTEP),
-    JOINT_STATES: (JointState, LOCKSTEP),
-    FT_RAW: (WrenchStamped, LOCKSTEP),
-    FT_TEMPERATURE: (Temperature, LOCKSTEP),
-    FT_WRENCH: (WrenchStamped, LOCKSTEP),
-    FT_WRENCH_SERVO: (WrenchStamped, LOCKSTEP),
-    SUPERVISOR_STATUS: (DiagnosticArray, LOCKSTEP),
-    PHASE: (String, LATCHED),
-    WALL_ESTIMATE: (PoseStamped, LATCHED),
-    JOINT_COMMANDS: (JointState, LOCKSTEP),
-    DESIRED_TIP: (PointStamped, LOCKSTEP),
-    TRACKING_ERROR: (JointState, LOCKSTEP),
-    BETA_HAT: (Vector3Stamped, LOCKSTEP),
-    NORMAL: (Vector3Stamped, LOCKSTEP),
-    TRUE_CONTACT: (WrenchStamped, LOCKSTEP),
-    TRUE_TIP: (PointStamped, LOCKSTEP),
-    ARM_SAFETY: (DiagnosticArray, LATCHED),
+    topic.name: (MESSAGE_TYPES[topic.type_name], PROFILES[topic.qos]) for topic in contract.TOPICS
 }
 
 # topic -> (publishers, subscribers) the four nodes need matched before a run may start
-LOCKSTEP_MATCHES: dict[str, tuple[int, int]] = {
-    JOINT_STATES: (1, 3),
-    FT_RAW: (1, 1),
-    FT_TEMPERATURE: (1, 1),
-    FT_WRENCH_SERVO: (1, 2),
-    SUPERVISOR_STATUS: (1, 1),
-    JOINT_COMMANDS: (1, 1),
-}
+LOCKSTEP_MATCHES: dict[str, tuple[int, int]] = contract.start_gate()
 
 
 def missing_matches(node, expected: dict[str, tuple[int, int]]) -> list[str]:
