@@ -44,8 +44,7 @@ from surface_following_core.phase import (
     safe_stop,
 )
 from surface_following_core.trajectory import APPROACH_SEGMENTS, CdabcTrajectory, TrajectoryConfig
-
-NS_PER_S = 1e9
+from surface_following_core.units import NS_PER_S
 
 
 class TaskGeometry:
