@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import subprocess
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,8 +85,11 @@ def probe_qos(topic: str) -> QoSProfile:
     )
 
 
-def run_graph(overrides: list[str], timeout_s: float = 600.0) -> Capture:
-    """Run `bringup` with ``-p`` overrides while a probe captures every topic."""
+def run_graph(
+    overrides: list[str], timeout_s: float = 600.0, bringup_args: Sequence[str] = ()
+) -> Capture:
+    """Run `bringup` with ``-p`` overrides (and ``bringup_args``, e.g. ``--composed``)
+    while a probe captures every topic."""
     capture = Capture(payloads={topic: [] for topic in TOPIC_TYPES})
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
@@ -109,6 +113,7 @@ def run_graph(overrides: list[str], timeout_s: float = 600.0) -> Capture:
     thread.start()
     command = [str(executable("bringup")), "--domain-id", os.environ["ROS_DOMAIN_ID"]]
     command += ["--wait-ready", PROBE_NAME]
+    command += list(bringup_args)
     for override in overrides:
         command += ["-p", override]
     for topic in TOPIC_TYPES:

@@ -13,6 +13,7 @@ EXECUTABLES = {
     "ft_sensor": "surface_following.nodes.ft_sensor:main",
     "phase_supervisor": "surface_following.nodes.phase_supervisor:main",
     "surface_controller": "surface_following.nodes.surface_controller:main",
+    "container": "surface_following.nodes.container:main",
     "bringup": "surface_following.run.bringup:main",
     "experiment": "surface_following.run.experiment:main",
     "tune": "surface_following.run.tune:main",

@@ -354,7 +354,7 @@ def safety_message(
     return message
 
 
-def _node_that_brakes_on_signals() -> ArmSimNode:
+def node_that_brakes_on_signals() -> ArmSimNode:
     """The node, with SIGINT/SIGTERM routed to :meth:`ArmSimNode.request_stop`.
 
     rclpy's handlers would shut the context down before the node could publish its
@@ -375,7 +375,7 @@ def _node_that_brakes_on_signals() -> ArmSimNode:
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(_node_that_brakes_on_signals, args)
+    return run_node(node_that_brakes_on_signals, args)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.duration import Duration
@@ -78,37 +78,59 @@ def run_node(
     With ``report_matches`` the node reports its matched endpoints for bringup's start
     (``match_report``).
     """
+    teardown = None if before_teardown is None else (lambda nodes: before_teardown(nodes[0]))
+    return run_nodes([make_node], args, teardown, report_matches)
+
+
+def run_nodes(
+    makers: Sequence[Callable[[], Node]],
+    args: list[str] | None = None,
+    before_teardown: Callable[[list[Node]], None] | None = None,
+    report_matches: bool = True,
+) -> int:
+    """:func:`run_node` for several nodes in one process and one executor (composed).
+
+    The process ends when any node is ``done`` (``arm_sim`` at the end of the scenario),
+    once every node's messages are acknowledged. Its exit code is the first non-zero
+    ``exit_code`` of the nodes in the order made (0 if none).
+    """
     dds_profile.apply_default()
     rclpy.init(args=args)
-    node: Node | None = None
+    nodes: list[Node] = []
     try:
         executor = make_executor()
-        node = make_node()
+        for make_node in makers:
+            nodes.append(make_node())
     except (ParameterError, SurfaceFollowingError) as error:
         print(f"error: {error}", file=sys.stderr)
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
         return EXIT_CONFIG_ERROR
     except (KeyboardInterrupt, ExternalShutdownException):
         rclpy.try_shutdown()
         return 0
     try:
-        if report_matches:
-            MatchReporter(node)  # its timer keeps it alive as long as the node
-        executor.add_node(node)
-        # A node that finishes its job (arm_sim at the end of the scenario) sets `done`.
-        while rclpy.ok() and not getattr(node, "done", False):
+        for node in nodes:
+            if report_matches:
+                MatchReporter(node)  # its timer keeps it alive as long as the node
+            executor.add_node(node)
+        while rclpy.ok() and not any(getattr(node, "done", False) for node in nodes):
             executor.spin_once(timeout_sec=0.1)
-        if getattr(node, "done", False):
-            if late := wait_for_acks(node):
-                node.get_logger().warn(f"exiting with unacknowledged messages on {late}")
+        if any(getattr(node, "done", False) for node in nodes):
+            for node in nodes:
+                if late := wait_for_acks(node):
+                    node.get_logger().warn(f"exiting with unacknowledged messages on {late}")
             if before_teardown is not None:
-                before_teardown(node)
+                before_teardown(nodes)
     except (SurfaceFollowingError, MessageError) as error:
-        print(f"fault: {node.get_name()}: {error}", file=sys.stderr)
+        names = ", ".join(node.get_name() for node in nodes)
+        print(f"fault: {names}: {error}", file=sys.stderr)
         return EXIT_RUNTIME_FAULT
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
-    return getattr(node, "exit_code", 0)
+    return next((code for node in nodes if (code := getattr(node, "exit_code", 0))), 0)

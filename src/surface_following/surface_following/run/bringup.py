@@ -116,13 +116,38 @@ def executable(name: str) -> Path:
     return Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE / name
 
 
-def start_nodes(param_files: Sequence[Path], log_dir: Path, extra: dict[str, list[str]]) -> list:
+def composed_args(extra: dict[str, list[str]], log_dir: Path) -> list[str]:
+    """The container's arguments for per-node ``-p key:=value`` arguments: a parameter file
+    with one section per node (a ``-p`` on the container's command line would reach all
+    four nodes)."""
+    document: dict[str, dict] = {}
+    for name, arguments in extra.items():
+        pairs = list(zip(arguments[::2], arguments[1::2], strict=False))
+        if len(arguments) % 2 or any(flag != "-p" for flag, _ in pairs):
+            raise BringupError(f"composed: only -p arguments can go to one node, not {arguments}")
+        for _, text in pairs:
+            key, value = parse_override(text)
+            document.setdefault(name, {"ros__parameters": {}})["ros__parameters"][key] = value
+    if not document:
+        return []
+    path = log_dir / "composed_node_args.yaml"
+    path.write_text(yaml.safe_dump(document))
+    return ["--params-file", str(path)]
+
+
+def start_nodes(
+    param_files: Sequence[Path],
+    log_dir: Path,
+    extra: dict[str, list[str]],
+    composed: bool = False,
+) -> list:
+    """One process per node, or with ``composed`` the four in one ``container`` process."""
     children = []
-    for name in NODES:
+    for name in ("container",) if composed else NODES:
         command = [str(executable(name)), "--ros-args"]
         for path in param_files:
             command += ["--params-file", str(path)]
-        command += extra.get(name, [])
+        command += composed_args(extra, log_dir) if composed else extra.get(name, [])
         log_path = log_dir / f"{name}.log"
         log_file = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in stop()
         process = subprocess.Popen(
@@ -215,6 +240,7 @@ def run_graph(
     watched: Sequence[Child] = (),
     shm_seen: set[str] | None = None,
     reporters: Sequence[str] = (),
+    composed: bool = False,
 ) -> GraphRun:
     """Form the graph, start the scenario, wait until arm_sim finishes; stop everything.
 
@@ -223,6 +249,7 @@ def run_graph(
     process (a recorder) and every named extra ``reporters`` (a test probe) has reported all
     its endpoints matched (``matching``). ``watched`` processes are not stopped here, but
     their death fails the run like a node's. Any death is noticed within about 50 ms.
+    With ``composed`` the four nodes run in one ``container`` process (one executor).
     When the nodes have stopped, the ``/dev/shm`` files they mapped and no live process
     maps any more are removed; their names are added to ``shm_seen`` (the caller removes a
     watched process's after stopping it, with ``procstats.remove_unmapped``).
@@ -230,7 +257,7 @@ def run_graph(
     expected = {**EXPECTED_MATCHES, **(expected or {})}
     extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
     dds_profile.apply_default()  # before the children start: they inherit it
-    children = start_nodes(param_files, log_dir, extra)
+    children = start_nodes(param_files, log_dir, extra, composed)
     everyone = [*children, *watched]
     histories = [ProcHistory(c.name, c.process.pid) for c in everyone]
     rclpy.init(args=[])
@@ -243,7 +270,9 @@ def run_graph(
     node.create_subscription(Clock, topics.CLOCK, on_clock, PROGRESS)
     # bringup's own readers (the /clock progress) count like any reporter's
     reports = MatchReports(node, own=MatchReporter(node))
-    required = [*(c.name for c in everyone), *reporters]
+    required = [*(NODES if composed else ()), *(c.name for c in everyone), *reporters]
+    if composed:
+        required.remove("container")
     try:
         deadline = time.monotonic() + match_timeout_s
         while missing := (
@@ -279,10 +308,10 @@ def run_graph(
             if progress is not None:
                 progress(sim_time_ns[0])
         wall_s = time.monotonic() - started
-        if arm_sim.process.returncode != 0:
+        if arm_sim.process.returncode not in (0, EXIT_RUNTIME_FAULT if composed else 0):
             raise failure(arm_sim)
         stop(children)
-        if (error := faults(children[1:])) is not None:
+        if (error := faults(children if composed else children[1:])) is not None:
             raise error
         return GraphRun(
             wall_s=wall_s,
@@ -341,6 +370,11 @@ def main(args: list[str] | None = None) -> int:
         metavar="NODE",
         help="also wait for NODE's report that all its endpoints matched (a probe) before start",
     )
+    parser.add_argument(
+        "--composed",
+        action="store_true",
+        help="the four nodes in one process with one executor (the container executable)",
+    )
     options = parser.parse_args(args)
     try:
         params = options.params_file or default_params_file()
@@ -368,13 +402,14 @@ def main(args: list[str] | None = None) -> int:
             log_dir,
             expected=extra_subscribers(options.wait_subscriber),
             reporters=options.wait_ready,
+            composed=options.composed,
         )
     except (ParameterError, BringupError) as error:
         print(f"bringup: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130
-    phase = last_phase(log_dir / "phase_supervisor.log")
+    phase = last_phase(log_dir / ("container.log" if options.composed else "phase_supervisor.log"))
     if phase is not None:
         print(f"bringup: last phase decision: {phase}", flush=True)
     print("bringup: run complete", flush=True)
