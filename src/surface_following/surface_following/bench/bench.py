@@ -167,6 +167,12 @@ def graph_section(cycles_list: list[int], ceiling_steps: int, work_dir: Path) ->
     section["executors"]["single_1_cycle"] = single
     print("single-threaded executor:", end=" ")
     print_graph_row(single)
+    section["composed"] = [
+        bench_graph.graph_run(1, recorder=recorder, work_dir=work_dir, composed=True)
+        for recorder in (True, False)
+    ]
+    for row in section["composed"]:
+        print_graph_row(row)
     return section
 
 
@@ -245,8 +251,9 @@ def lever_section(ceiling_steps: int, domain: int, baseline: dict) -> list[dict]
 
 def print_graph_row(row: dict) -> None:
     recorder = "with recorder" if row["recorder"] else "no recorder"
+    layout = "composed" if row.get("composed") else "separate"
     print(
-        f"graph {row['cycles']:>2} cycle(s), {recorder}: {row['steps']} steps in "
+        f"graph {row['cycles']:>2} cycle(s), {layout}, {recorder}: {row['steps']} steps in "
         f"{row['wall_s']:.1f} s = {row['cycles_per_s']:,.0f} cycles/s, "
         f"RTF {row['real_time_factor']:.2f}"
     )
@@ -280,6 +287,16 @@ def targets(section: dict) -> list[dict]:
         ("peak RSS of any node [MB]", peak, 150.0, "<="),
         ("wall per step, slowest / fastest run", max(per_step) / min(per_step), 1.2, "<="),
     ]
+    if composed := section.get("composed"):
+        with_recorder, without = composed
+        checks.append(
+            (
+                "composed real-time factor with recorder",
+                with_recorder["real_time_factor"],
+                1.0,
+                ">=",
+            )
+        )
     result = []
     for name, value, bound, sense in checks:
         held = value >= bound if sense == ">=" else value <= bound
@@ -292,6 +309,17 @@ def targets(section: dict) -> list[dict]:
             "met": True,
         }
     )
+    if composed:
+        for row, separate in ((with_recorder, recorded), (without, first)):
+            recorder = "with" if row["recorder"] else "without"
+            result.append(
+                {
+                    "target": f"composed / separate real-time factor, {recorder} recorder",
+                    "value": row["real_time_factor"] / separate["real_time_factor"],
+                    "bound": "(reported)",
+                    "met": True,
+                }
+            )
     return result
 
 

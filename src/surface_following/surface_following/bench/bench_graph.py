@@ -44,14 +44,28 @@ def inprocess_rate(cycles: int) -> dict:
     }
 
 
-def graph_run(cycles: int, recorder: bool, work_dir: Path, overrides: Sequence[str] = ()) -> dict:
-    """One lockstep run of the graph (ζ = 5 mm, transition control)."""
+def graph_run(
+    cycles: int,
+    recorder: bool,
+    work_dir: Path,
+    overrides: Sequence[str] = (),
+    composed: bool = False,
+) -> dict:
+    """One lockstep run of the graph (ζ = 5 mm, transition control); ``composed``: the four
+    nodes in one process."""
     params = bringup.default_params_file()
     servo_rate_hz = inprocess.values_from_params_file(params)["servo_rate_hz"]
     all_overrides = [f"cycles:={cycles}", *overrides]
     if recorder:
         run = experiment.Run(5.0, "transition")
-        summary = experiment.run_one(run, work_dir, params, all_overrides, f"bench {run.name}")
+        summary = experiment.run_one(
+            run,
+            work_dir / ("composed" if composed else "separate"),
+            params,
+            all_overrides,
+            f"bench {run.name}",
+            composed,
+        )
         wall_s, sim_s, processes = summary["graph_wall_s"], summary["sim_s"], summary["processes"]
         bag = Path(summary["bag"])
     else:
@@ -59,12 +73,13 @@ def graph_run(cycles: int, recorder: bool, work_dir: Path, overrides: Sequence[s
         override_file = log_dir / "overrides.yaml"
         document = bringup.overrides_yaml([*all_overrides, "zeta_mm:=5.0", "mode:=transition"])
         override_file.write_text(yaml.safe_dump(document))
-        graph = bringup.run_graph([params, override_file], log_dir)
+        graph = bringup.run_graph([params, override_file], log_dir, composed=composed)
         wall_s, sim_s, processes, bag = graph.wall_s, graph.sim_s, graph.processes, None
     steps = _steps(sim_s, servo_rate_hz)
     return {
         "cycles": cycles,
         "recorder": recorder,
+        "composed": composed,
         "steps": steps,
         "wall_s": wall_s,
         "cycles_per_s": steps / wall_s,

@@ -92,8 +92,11 @@ def run_one(
     params_file: Path,
     overrides: list[str],
     announce: str,
+    composed: bool = False,
 ) -> dict:
-    """Run one case with a recorder; return its summary (wall time, sim time)."""
+    """Run one case with a recorder; return its summary (wall time, sim time).
+
+    ``composed``: the four nodes in one ``container`` process (``bringup --composed``)."""
     run_dir = sweep_dir / run.name
     if run_dir.exists():
         raise ExperimentError(f"{run_dir} already exists; choose another --name")
@@ -137,6 +140,7 @@ def run_one(
             progress=progress,
             watched=[Child("record", recorder, log_dir / "record.log", recorder_log)],
             shm_seen=shm_seen,
+            composed=composed,
         )
     except BringupError as error:
         raise ExperimentError(f"run {run.name}: {error}") from error
@@ -177,6 +181,11 @@ def main(args: list[str] | None = None) -> int:
         help="override a parameter in every run (e.g. da_duration_s:=0.4, restitution:=0.3)",
     )
     parser.add_argument("--no-report", action="store_true", help="skip the report")
+    parser.add_argument(
+        "--composed",
+        action="store_true",
+        help="run each case's four nodes in one process (bringup --composed)",
+    )
     parser.add_argument(
         "--grid",
         action="append",
@@ -242,7 +251,9 @@ def main(args: list[str] | None = None) -> int:
         summaries = []
         for i, run in enumerate(runs, start=1):
             announce = f"run {i}/{len(runs)} {run.name:<24}"
-            summaries.append(run_one(run, sweep_dir, params_file, overrides, announce))
+            summaries.append(
+                run_one(run, sweep_dir, params_file, overrides, announce, options.composed)
+            )
         total = time.monotonic() - started
     except (ParameterError, ExperimentError) as error:
         print(f"\nexperiment: error: {error}", file=sys.stderr)
