@@ -39,12 +39,9 @@ def test_composed_runs_add_the_real_time_target_and_the_ratios() -> None:
     rows = targets(_section([_row(True, 1.2, True), _row(False, 1.5, True)]))
     by_name = {row["target"]: row for row in rows}
     assert by_name["composed real-time factor with recorder"]["met"] is True
-    assert by_name["composed / separate real-time factor, with recorder"][
-        "value"
-    ] == pytest.approx(3.0)
-    assert by_name["composed / separate real-time factor, without recorder"][
-        "value"
-    ] == pytest.approx(3.0)
+    ratio = "composed / separate real-time factor, {} recorder"
+    assert by_name[ratio.format("with")]["value"] == pytest.approx(3.0)
+    assert by_name[ratio.format("without")]["value"] == pytest.approx(3.0)
 
 
 def test_a_slow_composed_run_misses_the_target() -> None:
