@@ -109,6 +109,19 @@ def inverse(arm: ArmParams, x: np.ndarray, elbow: str = "right") -> np.ndarray:
     return np.array([q1, q2])
 
 
+def sensor_rotation(q: np.ndarray) -> np.ndarray:
+    """Orientation ``R_base_sensor`` of the F/T sensor, shape (3, 3).
+
+    The sensor frame (``ft_sensor_link``) is fixed to link 2 with its x axis along the link,
+    so on the horizontal arm it is ``base_link`` turned about z by ``q1 + q2`` [rad]; a
+    vector measured in the sensor frame is ``R @ v`` in ``base_link``. ``q`` (2,) [rad] is
+    not validated (this runs for every F/T sample).
+    """
+    angle = float(q[0] + q[1])
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def singularity_distance(arm: ArmParams, q: np.ndarray) -> float:
     """``|sin q2|``: 0 at the stretched (q2 = 0) and folded (q2 = pi) singularities.
 

@@ -16,6 +16,7 @@ from surface_following_core.kinematics import (
     inverse,
     jacobian,
     jacobian_dot,
+    sensor_rotation,
     singularity_distance,
 )
 from surface_following_core.params import ArmParams
@@ -121,6 +122,25 @@ def test_kinematics_reject_wrong_shapes_and_non_finite_values() -> None:
         jacobian_dot(ARM, np.zeros(2), np.array([0.0, math.inf]))
     with pytest.raises(ShapeError, match="x must have shape"):
         inverse(ARM, np.zeros((2, 1)))
+
+
+def test_sensor_rotation_at_q1_plus_q2_of_pi_over_2_is_a_quarter_turn_about_z() -> None:
+    rotation = sensor_rotation(np.array([math.pi / 6.0, math.pi / 3.0]))
+    np.testing.assert_allclose(rotation @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(rotation @ [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(rotation @ [0.0, 0.0, 1.0], [0.0, 0.0, 1.0], atol=0.0)
+
+
+def test_sensor_x_axis_points_along_link_2_from_the_elbow_to_the_tip() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q = _random_q(rng)
+        elbow = ARM.link1_length_m * np.array([math.cos(q[0]), math.sin(q[0])])
+        along_link2 = (forward(ARM, q) - elbow) / ARM.link2_length_m
+        rotation = sensor_rotation(q)
+        np.testing.assert_allclose(rotation[:2, 0], along_link2, atol=1e-12)
+        np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-15)
+        assert np.linalg.det(rotation) == pytest.approx(1.0, abs=1e-15)
 
 
 def test_singularity_distance_is_abs_sin_q2_and_scales_det_j() -> None:

@@ -10,8 +10,6 @@ three).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
@@ -24,13 +22,7 @@ from surface_following.nodes.node_main import run_node
 from surface_following.params import settings
 from surface_following.params.parameters import declare_parameters
 from surface_following_core.ft_pipeline import FtPipeline
-
-
-def sensor_rotation(q: np.ndarray) -> np.ndarray:
-    """``R_base_sensor`` of the horizontal arm: a rotation by ``q1 + q2`` about z, (3, 3)."""
-    angle = float(q[0] + q[1])
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+from surface_following_core.kinematics import sensor_rotation
 
 
 class FtSensorNode(Node):

@@ -18,12 +18,12 @@ import numpy as np
 import yaml
 from ament_index_python.packages import get_package_share_directory
 
-from surface_following.nodes.ft_sensor import sensor_rotation
 from surface_following.params import settings
 from surface_following.params.parameters import BUILTIN_PARAMETERS, ParameterError, ParameterSpec
 from surface_following.sim import description
 from surface_following.sim.plant import ArmPlant
 from surface_following_core.ft_pipeline import FtPipeline
+from surface_following_core.kinematics import sensor_rotation
 from surface_following_core.phase import Phase
 from surface_following_core.task import ServoController, Supervisor
 from surface_following_core.trajectory import CdabcTrajectory
