@@ -16,6 +16,7 @@ Everything is a pure function of a frozen :class:`ControllerState`: one call of
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -157,6 +158,39 @@ def smoothed_sign(x: np.ndarray, boundary_layer: float) -> np.ndarray:
 def _saturate(tau: np.ndarray, limits: tuple[float, float]) -> tuple[np.ndarray, bool]:
     limited = np.clip(tau, (-limits[0], -limits[1]), limits)
     return limited, bool(np.any(limited != tau))
+
+
+@dataclass(frozen=True)
+class BrakeTorque:
+    """The motor brake of one step (:func:`brake_torque`).
+
+    Attributes:
+        tau_nm: ``sat(−D q̇)`` [N·m], shape (2,).
+        tau_unsaturated_nm: ``−D q̇`` [N·m], shape (2,).
+        saturated: True if a joint's ``|−D q̇|`` exceeds its limit.
+    """
+
+    tau_nm: np.ndarray
+    tau_unsaturated_nm: np.ndarray
+    saturated: bool
+
+
+def brake_torque(
+    qd_radps: np.ndarray, damping_nms_per_rad: Sequence[float], limits_nm: Sequence[float]
+) -> BrakeTorque:
+    """The brake law ``τ = sat(−D q̇)``: damping only, no reference, no model, no force.
+
+    The controller's SAFE_STOP uses it with ``D = F_v`` and the drives' safe torque with
+    their own brake damping. ``qd_radps`` (2,) [rad/s], ``damping_nms_per_rad`` (2,)
+    [N·m·s/rad], ``limits_nm`` (2,) [N·m] (> 0).
+    """
+    tau = -np.asarray(damping_nms_per_rad, dtype=float) * np.asarray(qd_radps, dtype=float)
+    limits = np.asarray(limits_nm, dtype=float)
+    return BrakeTorque(
+        tau_nm=np.clip(tau, -limits, limits),
+        tau_unsaturated_nm=tau,
+        saturated=bool(np.any(np.abs(tau) > limits)),
+    )
 
 
 def _free_reference(
@@ -328,11 +362,13 @@ def lyapunov_rate(
 
 
 __all__ = [
+    "BrakeTorque",
     "ControlGains",
     "ControlOutput",
     "ControllerState",
     "JointReference",
     "adaptive_torque",
+    "brake_torque",
     "control_step",
     "lyapunov",
     "lyapunov_rate",

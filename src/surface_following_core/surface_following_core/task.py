@@ -28,6 +28,7 @@ from surface_following_core.control import (
     ControlGains,
     ControllerState,
     JointReference,
+    brake_torque,
     control_step,
 )
 from surface_following_core.errors import ReachError, SingularityError
@@ -334,12 +335,11 @@ class ServoController:
         self, sample, q: np.ndarray, qd: np.ndarray, force_in_base: np.ndarray
     ) -> ServoOutput:
         """A motor brake: joint damping F_v only, no trajectory, no force, no adaptation."""
-        brake = -np.asarray(self._gains.f_v_nms_per_rad) * qd
-        limit = np.asarray(self._gains.torque_limit_nm)
+        brake = brake_torque(qd, self._gains.f_v_nms_per_rad, self._gains.torque_limit_nm)
         return ServoOutput(
-            tau_nm=np.clip(brake, -limit, limit),
-            tau_unsaturated_nm=brake,
-            saturated=bool(np.any(np.abs(brake) > limit)),
+            tau_nm=brake.tau_nm,
+            tau_unsaturated_nm=brake.tau_unsaturated_nm,
+            saturated=brake.saturated,
             q_d=sample.q,
             qd_d=sample.qd,
             x_d=sample.x,

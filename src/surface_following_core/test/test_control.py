@@ -12,6 +12,7 @@ from surface_following_core.control import (
     ControlGains,
     ControllerState,
     JointReference,
+    brake_torque,
     control_step,
     lyapunov,
     lyapunov_rate,
@@ -291,3 +292,32 @@ def test_bad_initial_parameters_are_rejected() -> None:
     ref = sinusoid(0.0)
     with pytest.raises(ConfigError, match="dt_s must be > 0"):
         control_step(Phase.FREE, GAINS, ControllerState.initial(BETA), ref.q, ref.qd, ref, 0.0)
+
+
+def test_brake_torque_is_minus_damping_times_velocity_below_the_limits() -> None:
+    brake = brake_torque(np.array([0.5, -2.0]), (20.0, 5.0), (245.0, 40.0))
+    np.testing.assert_array_equal(brake.tau_nm, [-10.0, 10.0])
+    np.testing.assert_array_equal(brake.tau_unsaturated_nm, [-10.0, 10.0])
+    assert not brake.saturated
+
+
+def test_brake_torque_saturates_per_joint_and_keeps_the_unsaturated_value() -> None:
+    brake = brake_torque(np.array([-20.0, 10.0]), (20.0, 5.0), (245.0, 40.0))
+    np.testing.assert_array_equal(brake.tau_nm, [245.0, -40.0])
+    np.testing.assert_array_equal(brake.tau_unsaturated_nm, [400.0, -50.0])
+    assert brake.saturated
+
+
+def test_brake_torque_exactly_at_the_limit_is_not_saturated() -> None:
+    brake = brake_torque(np.array([0.0, -8.0]), (20.0, 5.0), (245.0, 40.0))
+    np.testing.assert_array_equal(brake.tau_nm, [0.0, 40.0])
+    assert not brake.saturated
+
+
+def test_brake_torque_always_opposes_the_motion() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        qd = rng.uniform(-30.0, 30.0, size=2)
+        brake = brake_torque(qd, GAINS.f_v_nms_per_rad, GAINS.torque_limit_nm)
+        assert np.all(brake.tau_nm * qd <= 0.0)
+        assert np.all(np.abs(brake.tau_nm) <= np.asarray(GAINS.torque_limit_nm))

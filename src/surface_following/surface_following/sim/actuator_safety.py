@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surface_following_core import control
+
 JOINT_NAMES = ("joint1", "joint2")
 
 STALE_STAMP = "stale_stamp"
@@ -84,10 +86,12 @@ def check_command(
 def brake_torque(
     qd_radps: np.ndarray, damping_nms_per_rad: Sequence[float], limits_nm: Sequence[float]
 ) -> np.ndarray:
-    """Safe torque ``sat(-D qd)`` (2,) [N·m] for the velocity ``qd`` (2,) [rad/s]."""
-    tau = -np.asarray(damping_nms_per_rad, dtype=float) * np.asarray(qd_radps, dtype=float)
-    limits = np.asarray(limits_nm, dtype=float)
-    return np.clip(tau, -limits, limits)
+    """Safe torque ``sat(-D qd)`` (2,) [N·m] for the velocity ``qd`` (2,) [rad/s].
+
+    The core's brake law (:func:`surface_following_core.control.brake_torque`), the one the
+    controller's SAFE_STOP applies with ``D = F_v``.
+    """
+    return control.brake_torque(qd_radps, damping_nms_per_rad, limits_nm).tau_nm
 
 
 def govern_speed(
