@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -140,11 +141,16 @@ def start_nodes(
     log_dir: Path,
     extra: dict[str, list[str]],
     composed: bool = False,
+    prefixes: dict[str, list[str]] | None = None,
 ) -> list:
-    """One process per node, or with ``composed`` the four in one ``container`` process."""
+    """One process per node, or with ``composed`` the four in one ``container`` process.
+
+    ``prefixes[name]`` goes before that node's command (as launch's ``prefix``): e.g.
+    ``ip netns exec arm`` or ``ssh arm-pc`` to start it on another host.
+    """
     children = []
     for name in ("container",) if composed else NODES:
-        command = [str(executable(name)), "--ros-args"]
+        command = [*(prefixes or {}).get(name, []), str(executable(name)), "--ros-args"]
         for path in param_files:
             command += ["--params-file", str(path)]
         command += composed_args(extra, log_dir) if composed else extra.get(name, [])
@@ -241,6 +247,7 @@ def run_graph(
     shm_seen: set[str] | None = None,
     reporters: Sequence[str] = (),
     composed: bool = False,
+    prefixes: dict[str, list[str]] | None = None,
 ) -> GraphRun:
     """Form the graph, start the scenario, wait until arm_sim finishes; stop everything.
 
@@ -249,7 +256,8 @@ def run_graph(
     process (a recorder) and every named extra ``reporters`` (a test probe) has reported all
     its endpoints matched (``matching``). ``watched`` processes are not stopped here, but
     their death fails the run like a node's. Any death is noticed within about 50 ms.
-    With ``composed`` the four nodes run in one ``container`` process (one executor).
+    With ``composed`` the four nodes run in one ``container`` process (one executor);
+    ``prefixes`` start a node's process through another command (``start_nodes``).
     When the nodes have stopped, the ``/dev/shm`` files they mapped and no live process
     maps any more are removed; their names are added to ``shm_seen`` (the caller removes a
     watched process's after stopping it, with ``procstats.remove_unmapped``).
@@ -257,7 +265,7 @@ def run_graph(
     expected = {**EXPECTED_MATCHES, **(expected or {})}
     extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
     dds_profile.apply_default()  # before the children start: they inherit it
-    children = start_nodes(param_files, log_dir, extra, composed)
+    children = start_nodes(param_files, log_dir, extra, composed, prefixes)
     everyone = [*children, *watched]
     histories = [ProcHistory(c.name, c.process.pid) for c in everyone]
     rclpy.init(args=[])
@@ -329,6 +337,20 @@ def run_graph(
             shm_seen |= seen
 
 
+def parse_prefixes(texts: Sequence[str], composed: bool = False) -> dict[str, list[str]]:
+    """``NODE=COMMAND`` texts as node → command words (COMMAND split as a shell would)."""
+    known = ("container",) if composed else NODES
+    prefixes: dict[str, list[str]] = {}
+    for text in texts:
+        name, equals, command = text.partition("=")
+        if not equals or name not in known or not shlex.split(command):
+            raise BringupError(
+                f"--prefix {text!r}: expected NODE=COMMAND with NODE one of {list(known)}"
+            )
+        prefixes[name] = shlex.split(command)
+    return prefixes
+
+
 def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:
     """Expected matches raised by one subscriber per listed topic."""
     expected: dict[str, tuple[int, int]] = {}
@@ -375,6 +397,13 @@ def main(args: list[str] | None = None) -> int:
         action="store_true",
         help="the four nodes in one process with one executor (the container executable)",
     )
+    parser.add_argument(
+        "--prefix",
+        action="append",
+        default=[],
+        metavar="NODE=COMMAND",
+        help="start NODE through COMMAND, e.g. arm_sim='ip netns exec arm' (docs/hardware.md)",
+    )
     options = parser.parse_args(args)
     try:
         params = options.params_file or default_params_file()
@@ -403,6 +432,7 @@ def main(args: list[str] | None = None) -> int:
             expected=extra_subscribers(options.wait_subscriber),
             reporters=options.wait_ready,
             composed=options.composed,
+            prefixes=parse_prefixes(options.prefix, options.composed),
         )
     except (ParameterError, BringupError) as error:
         print(f"bringup: error: {error}", file=sys.stderr)
