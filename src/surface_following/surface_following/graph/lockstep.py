@@ -30,9 +30,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-T = TypeVar("T")
+from surface_following_core.units import NS_PER_S
 
-NS_PER_S = 1_000_000_000
+T = TypeVar("T")
 
 
 class LockstepError(ValueError):
@@ -118,6 +118,15 @@ class StampStore(Generic[T]):
 
     def stamps(self) -> list[int]:
         return sorted(self._items)
+
+    def latest(self, at_or_before_ns: int, max_age_ns: int) -> tuple[int, T] | None:
+        """The newest item stamped in ``[at_or_before_ns − max_age_ns, at_or_before_ns]``
+        and its stamp, or None (free-running pacing: the latest input that is not stale)."""
+        fresh = [s for s in self._items if at_or_before_ns - max_age_ns <= s <= at_or_before_ns]
+        if not fresh:
+            return None
+        stamp = max(fresh)
+        return stamp, self._items[stamp]
 
 
 class RecentAnswers(Generic[T]):

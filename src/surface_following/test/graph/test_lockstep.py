@@ -68,3 +68,18 @@ def test_stamp_store_drops_only_older_items() -> None:
     assert store.get(3) == "item 3"
     assert 2 in store
     assert len(store) == 2
+
+
+def test_latest_is_the_newest_item_not_older_than_the_limit() -> None:
+    store: StampStore[str] = StampStore()
+    for stamp in (1_000, 2_000, 3_000, 9_000):
+        store.put(stamp, f"at {stamp}")
+    assert store.latest(5_000, max_age_ns=2_500) == (3_000, "at 3000")
+    assert store.latest(2_000, max_age_ns=0) == (2_000, "at 2000")
+
+
+def test_latest_ignores_items_newer_than_the_step_and_finds_none_when_all_are_stale() -> None:
+    store: StampStore[str] = StampStore()
+    store.put(1_000, "old")
+    store.put(9_000, "future")
+    assert store.latest(5_000, max_age_ns=3_000) is None
