@@ -1,10 +1,21 @@
-"""The graph's topics for rclpy: message classes and QoS profiles, from ``contract.py``."""
+"""The graph's topics for rclpy: message classes and QoS profiles, from ``contract.py``.
+
+The nodes create their publishers and subscriptions with :func:`create_publisher` and
+:func:`create_subscription`, so that a node's endpoint cannot differ from its row of the
+contract in type or QoS.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchStamped
+from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import String
@@ -55,7 +66,11 @@ __all__ = [
     "TRUE_CONTACT",
     "TRUE_TIP",
     "WALL_ESTIMATE",
+    "create_publisher",
+    "create_subscription",
+    "message_type",
     "missing_matches",
+    "profile",
 ]
 
 MESSAGE_TYPES: dict[str, type] = {
@@ -75,6 +90,27 @@ PROFILES: dict[str, QoSProfile] = {"lockstep": LOCKSTEP, "latched": LATCHED}
 GRAPH: dict[str, tuple[type, QoSProfile]] = {
     topic.name: (MESSAGE_TYPES[topic.type_name], PROFILES[topic.qos]) for topic in contract.TOPICS
 }
+
+
+def message_type(name: str) -> type:
+    """The message class of topic ``name`` (KeyError for a topic not in the contract)."""
+    return GRAPH[name][0]
+
+
+def profile(name: str) -> QoSProfile:
+    """The QoS profile topic ``name`` is published and subscribed with."""
+    return GRAPH[name][1]
+
+
+def create_publisher(node: Node, name: str) -> Publisher:
+    """A publisher of topic ``name`` on ``node`` with the contract's type and QoS."""
+    return node.create_publisher(message_type(name), name, profile(name))
+
+
+def create_subscription(node: Node, name: str, callback: Callable[[Any], None]) -> Subscription:
+    """A subscription of ``node`` to topic ``name`` with the contract's type and QoS."""
+    return node.create_subscription(message_type(name), name, callback, profile(name))
+
 
 # topic -> (publishers, subscribers) the four nodes need matched before a run may start
 LOCKSTEP_MATCHES: dict[str, tuple[int, int]] = contract.start_gate()

@@ -43,16 +43,13 @@ from types import FrameType
 import numpy as np
 import rclpy.signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState, Temperature
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from surface_following.graph import conversions, topics
 from surface_following.graph.match_report import MatchReports
-from surface_following.graph.qos import LATCHED, LOCKSTEP
 from surface_following.nodes.node_main import run_node
 from surface_following.params import settings
 from surface_following.params.parameters import declare_parameters
@@ -131,14 +128,14 @@ class ArmSimNode(Node):
         self.stop_requested = False
         self.done = False
         self.exit_code = 0
-        self._clock_publisher = self.create_publisher(Clock, topics.CLOCK, LOCKSTEP)
-        self._joints = self.create_publisher(JointState, topics.JOINT_STATES, LOCKSTEP)
-        self._raw = self.create_publisher(WrenchStamped, topics.FT_RAW, LOCKSTEP)
-        self._temperature = self.create_publisher(Temperature, topics.FT_TEMPERATURE, LOCKSTEP)
-        self._contact = self.create_publisher(WrenchStamped, topics.TRUE_CONTACT, LOCKSTEP)
-        self._tip = self.create_publisher(PointStamped, topics.TRUE_TIP, LOCKSTEP)
-        self._safety_publisher = self.create_publisher(DiagnosticArray, topics.ARM_SAFETY, LATCHED)
-        self.create_subscription(JointState, topics.JOINT_COMMANDS, self._on_command, LOCKSTEP)
+        self._clock_publisher = topics.create_publisher(self, topics.CLOCK)
+        self._joints = topics.create_publisher(self, topics.JOINT_STATES)
+        self._raw = topics.create_publisher(self, topics.FT_RAW)
+        self._temperature = topics.create_publisher(self, topics.FT_TEMPERATURE)
+        self._contact = topics.create_publisher(self, topics.TRUE_CONTACT)
+        self._tip = topics.create_publisher(self, topics.TRUE_TIP)
+        self._safety_publisher = topics.create_publisher(self, topics.ARM_SAFETY)
+        topics.create_subscription(self, topics.JOINT_COMMANDS, self._on_command)
         self.create_service(Trigger, topics.START_SERVICE, self._on_start)
         # started by hand: the other nodes' reports say when every lockstep pair matched
         self._reports = MatchReports(self) if self._start_when_matched else None

@@ -17,7 +17,6 @@ from sensor_msgs.msg import JointState, Temperature
 
 from surface_following.graph import conversions, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
-from surface_following.graph.qos import LOCKSTEP
 from surface_following.nodes.node_main import run_node
 from surface_following.params import settings
 from surface_following.params.parameters import declare_parameters
@@ -38,15 +37,11 @@ class FtSensorNode(Node):
         self._temperatures: StampStore[float] = StampStore()
         self._answers: RecentAnswers[WrenchStamped] = RecentAnswers(size=256)
         self._last_queued_ns = -1
-        self._publisher = self.create_publisher(WrenchStamped, topics.FT_WRENCH, LOCKSTEP)
-        self._servo_publisher = self.create_publisher(
-            WrenchStamped, topics.FT_WRENCH_SERVO, LOCKSTEP
-        )
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
-        self.create_subscription(WrenchStamped, topics.FT_RAW, self._on_raw, LOCKSTEP)
-        self.create_subscription(
-            Temperature, topics.FT_TEMPERATURE, self._on_temperature, LOCKSTEP
-        )
+        self._publisher = topics.create_publisher(self, topics.FT_WRENCH)
+        self._servo_publisher = topics.create_publisher(self, topics.FT_WRENCH_SERVO)
+        topics.create_subscription(self, topics.JOINT_STATES, self._on_joints)
+        topics.create_subscription(self, topics.FT_RAW, self._on_raw)
+        topics.create_subscription(self, topics.FT_TEMPERATURE, self._on_temperature)
 
     def _on_temperature(self, message: Temperature) -> None:
         self._temperatures.put(conversions.from_time(message.header.stamp), message.temperature)

@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from surface_following.graph import conversions, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
-from surface_following.graph.qos import LATCHED, LOCKSTEP
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
 from surface_following.params import settings
 from surface_following.params.parameters import declare_parameters
@@ -52,11 +51,11 @@ class PhaseSupervisorNode(Node):
         self._answers: RecentAnswers[DiagnosticArray] = RecentAnswers()
         self._last_ns = -1
         self.exit_code = 0
-        self._status = self.create_publisher(DiagnosticArray, topics.SUPERVISOR_STATUS, LOCKSTEP)
-        self._phase = self.create_publisher(String, topics.PHASE, LATCHED)
-        self._wall = self.create_publisher(PoseStamped, topics.WALL_ESTIMATE, LATCHED)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
-        self.create_subscription(WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP)
+        self._status = topics.create_publisher(self, topics.SUPERVISOR_STATUS)
+        self._phase = topics.create_publisher(self, topics.PHASE)
+        self._wall = topics.create_publisher(self, topics.WALL_ESTIMATE)
+        topics.create_subscription(self, topics.JOINT_STATES, self._on_joints)
+        topics.create_subscription(self, topics.FT_WRENCH_SERVO, self._on_wrench)
         self._publish_phase_and_wall(0)
 
     def _on_joints(self, message: JointState) -> None:

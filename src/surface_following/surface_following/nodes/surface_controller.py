@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from surface_following.graph import conversions, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
-from surface_following.graph.qos import LOCKSTEP
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
 from surface_following.params import settings
 from surface_following.params.parameters import declare_parameters
@@ -55,16 +54,14 @@ class SurfaceControllerNode(Node):
         self._next_ns = 0
         self.exit_code = 0
         self._answers: RecentAnswers[JointState] = RecentAnswers()
-        self._command = self.create_publisher(JointState, topics.JOINT_COMMANDS, LOCKSTEP)
-        self._desired = self.create_publisher(PointStamped, topics.DESIRED_TIP, LOCKSTEP)
-        self._tracking = self.create_publisher(JointState, topics.TRACKING_ERROR, LOCKSTEP)
-        self._beta = self.create_publisher(Vector3Stamped, topics.BETA_HAT, LOCKSTEP)
-        self._normal = self.create_publisher(Vector3Stamped, topics.NORMAL, LOCKSTEP)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_joints, LOCKSTEP)
-        self.create_subscription(
-            DiagnosticArray, topics.SUPERVISOR_STATUS, self._on_status, LOCKSTEP
-        )
-        self.create_subscription(WrenchStamped, topics.FT_WRENCH_SERVO, self._on_wrench, LOCKSTEP)
+        self._command = topics.create_publisher(self, topics.JOINT_COMMANDS)
+        self._desired = topics.create_publisher(self, topics.DESIRED_TIP)
+        self._tracking = topics.create_publisher(self, topics.TRACKING_ERROR)
+        self._beta = topics.create_publisher(self, topics.BETA_HAT)
+        self._normal = topics.create_publisher(self, topics.NORMAL)
+        topics.create_subscription(self, topics.JOINT_STATES, self._on_joints)
+        topics.create_subscription(self, topics.SUPERVISOR_STATUS, self._on_status)
+        topics.create_subscription(self, topics.FT_WRENCH_SERVO, self._on_wrench)
 
     def _on_joints(self, message: JointState) -> None:
         sample = conversions.joint_sample(message)

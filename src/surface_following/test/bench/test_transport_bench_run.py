@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from surface_following.bench import transport_bench as tb
+from surface_following.bench import transport_flows as tf
 from surface_following.graph import topics
 from surface_following.run import procstats
 
@@ -43,14 +44,14 @@ def result() -> dict:
 
 def test_every_step_completes_and_every_worker_exits_zero(result: dict) -> None:
     assert set(result["workers"]) == set(tb.WORKER_NAMES)
-    expected = tb.expected_counts(CYCLES)
+    expected = tf.expected_counts(CYCLES)
     for name, worker in result["workers"].items():
         assert worker["exit_code"] == 0, name
         assert worker["steps"] == CYCLES, name
         assert worker["repeats"] == 0, name
         for topic, count in worker["published"].items():
             assert count == expected[topic], (name, topic)
-        assert sorted(worker["published"]) == sorted(f.topic for f in tb.flows_of(name))
+        assert sorted(worker["published"]) == sorted(f.topic for f in tf.flows_of(name))
     arm, ft = result["workers"]["arm_sim"], result["workers"]["ft_sensor"]
     assert arm["received"] == {topics.JOINT_COMMANDS: CYCLES}
     assert ft["received"] == {
@@ -103,15 +104,15 @@ def test_a_timeout_kills_every_worker_and_says_where_it_stopped() -> None:
 def test_a_lever_run_publishes_the_variant_traffic_and_completes_every_step() -> None:
     levers = ["merge_controller_plots", "merge_ground_truth", "batch_ft"]
     run = tb.run_ceiling(CYCLES, timeout_s=60.0, warmup=100, levers=levers)
-    flows = tb.lever_flows(levers)
-    expected = tb.expected_counts(CYCLES, flows)
+    flows = tf.lever_flows(levers)
+    expected = tf.expected_counts(CYCLES, flows)
     assert run["levers"] == levers
-    assert run["messages_per_step"] == pytest.approx(tb.messages_per_step(CYCLES, flows))
+    assert run["messages_per_step"] == pytest.approx(tf.messages_per_step(CYCLES, flows))
     for name, worker in run["workers"].items():
         assert worker["exit_code"] == 0, name
         assert worker["steps"] == CYCLES, name
         assert worker["repeats"] == 0, name
-        mine = tb.flows_of(name, flows)
+        mine = tf.flows_of(name, flows)
         assert worker["published"] == {f.topic: expected[f.topic] for f in mine}, name
     ft = run["workers"]["ft_sensor"]["received"]
     assert ft[topics.FT_RAW] == CYCLES - 1  # one batch per step after step 0
