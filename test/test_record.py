@@ -49,9 +49,9 @@ from surface_following.cli.record import (
 from surface_following.graph import conversions, topics
 from surface_following.params import settings
 from surface_following.run.bringup import default_params_file, executable
+from surface_following_core.units import NS_PER_S
 
 NS_PER_MS = 1_000_000
-NS_PER_S = 1_000_000_000
 KILL_TOPIC = "/kill_test/data"
 KILL_AFTER_S = 3.0  # the recorder is SIGKILLed this long after the first message
 PUBLISH_PERIOD_S = 0.002

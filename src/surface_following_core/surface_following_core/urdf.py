@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from surface_following_core.errors import ConfigError
+from surface_following_core.names import JOINT_NAMES, SENSOR_JOINT, TIP_LINK
 from surface_following_core.params import ArmParams, LinkParams
 
 # Geometric checks are on numbers typed into the URDF: they must hold to rounding.
@@ -308,9 +309,9 @@ def _tip_sphere(model: _Model, tip_link: str) -> tuple[np.ndarray, float]:
 def links_from_urdf(
     path: str | os.PathLike[str],
     *,
-    joint1: str = "joint1",
-    joint2: str = "joint2",
-    tip_link: str = "tool_link",
+    joint1: str = JOINT_NAMES[0],
+    joint2: str = JOINT_NAMES[1],
+    tip_link: str = TIP_LINK,
 ) -> tuple[LinkParams, LinkParams, float]:
     """Return ``(link1, link2, l2)``: lumped link parameters and joint 2 to tip centre [m].
 
@@ -374,9 +375,9 @@ def links_from_urdf(
 def arm_from_urdf(
     path: str | os.PathLike[str],
     *,
-    joint1: str = "joint1",
-    joint2: str = "joint2",
-    tip_link: str = "tool_link",
+    joint1: str = JOINT_NAMES[0],
+    joint2: str = JOINT_NAMES[1],
+    tip_link: str = TIP_LINK,
 ) -> ArmParams:
     """The arm's planar model ``(l1, l2, beta)`` from its URDF."""
     link1, link2, l2 = links_from_urdf(path, joint1=joint1, joint2=joint2, tip_link=tip_link)
@@ -384,7 +385,7 @@ def arm_from_urdf(
 
 
 def tool_params_from_urdf(
-    path: str | os.PathLike[str], *, sensor_joint: str = "ft_sensor_joint"
+    path: str | os.PathLike[str], *, sensor_joint: str = SENSOR_JOINT
 ) -> tuple[float, np.ndarray]:
     """Load carried by the F/T sensor: ``(mass_kg, com_in_sensor_m (3,))``.
 
@@ -399,7 +400,7 @@ def tool_params_from_urdf(
 
 
 def sensor_joint_origin_from_urdf(
-    path: str | os.PathLike[str], *, sensor_joint: str = "ft_sensor_joint"
+    path: str | os.PathLike[str], *, sensor_joint: str = SENSOR_JOINT
 ) -> tuple[np.ndarray, np.ndarray]:
     """Origin of ``sensor_joint`` in its parent link's frame: ``(xyz_m (3,), rpy_rad (3,))``."""
     model = _load(path)
@@ -407,13 +408,13 @@ def sensor_joint_origin_from_urdf(
     return joint.xyz.copy(), joint.rpy.copy()
 
 
-def tip_radius_from_urdf(path: str | os.PathLike[str], *, tip_link: str = "tool_link") -> float:
+def tip_radius_from_urdf(path: str | os.PathLike[str], *, tip_link: str = TIP_LINK) -> float:
     """Radius [m] of the tool's tip sphere (its collision sphere)."""
     return _tip_sphere(_load(path), tip_link)[1]
 
 
 def joint_limits_from_urdf(
-    path: str | os.PathLike[str], *, joint1: str = "joint1", joint2: str = "joint2"
+    path: str | os.PathLike[str], *, joint1: str = JOINT_NAMES[0], joint2: str = JOINT_NAMES[1]
 ) -> tuple[JointLimits, JointLimits]:
     """``<limit>`` tags of the two arm joints."""
     model = _load(path)

@@ -21,8 +21,7 @@ import yaml
 from surface_following.bags import bagio
 from surface_following.graph import topics
 from surface_following.run import bringup, experiment, inprocess
-
-NS_PER_S = 1_000_000_000
+from surface_following_core.units import NS_PER_S
 
 
 def _steps(sim_s: float, servo_rate_hz: float) -> int:

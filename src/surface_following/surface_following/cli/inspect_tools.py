@@ -40,12 +40,12 @@ from rclpy.qos import (
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from surface_following.graph.match_report import MatchReporter
+from surface_following_core.units import NS_PER_S
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-NS_PER_S = 1_000_000_000
 # history depth of echo's and hz's subscriptions (discovery does not report the publisher's)
 ECHO_DEPTH = 100
 HZ_DEPTH = 1000

@@ -17,14 +17,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
 
 from surface_following.graph.matching import KINDS, Endpoint, MatchReport
+from surface_following_core.names import BASE_FRAME, JOINT_NAMES, SENSOR_FRAME
 from surface_following_core.phase import Phase
 from surface_following_core.task import SupervisorOutput
-
-JOINT_NAMES = ("joint1", "joint2")
-BASE_FRAME = "base_link"
-SENSOR_FRAME = "ft_sensor_link"
-NS_PER_S = 1_000_000_000
-
+from surface_following_core.units import NS_PER_S
 
 DIGITS = re.compile("[0-9]+")
 

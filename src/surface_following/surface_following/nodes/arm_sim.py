@@ -329,9 +329,8 @@ class ArmSimNode(Node):
         for sample_ns, raw in zip(result.ft_time_ns, result.ft_raw, strict=True):
             self._raw.publish(conversions.wrench(int(sample_ns), raw, conversions.SENSOR_FRAME))
         contact = -result.normal_force_n * self._plant.true_wall.normal
-        self._contact.publish(
-            conversions.wrench(stamp, np.array([*contact, 0.0, 0.0, 0.0, 0.0]), "base_link")
-        )
+        wrench = np.array([*contact, 0.0, 0.0, 0.0, 0.0])
+        self._contact.publish(conversions.wrench(stamp, wrench, conversions.BASE_FRAME))
         self._tip.publish(conversions.point(stamp, result.tip_position_m))
         step = stamp // self._timing.servo_period_ns
         if step % self._clock_every_steps == 0 or step == self._last_step:

@@ -25,8 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from surface_following_core import control
-
-JOINT_NAMES = ("joint1", "joint2")
+from surface_following_core.names import JOINT_NAMES
 
 STALE_STAMP = "stale_stamp"
 WRONG_LENGTH = "wrong_length"

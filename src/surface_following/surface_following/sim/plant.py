@@ -106,7 +106,9 @@ from surface_following_core.errors import (
     SurfaceFollowingError,
 )
 from surface_following_core.kinematics import forward
+from surface_following_core.names import JOINT_NAMES, SENSOR_JOINT, TIP_LINK
 from surface_following_core.params import ArmParams
+from surface_following_core.units import NS_PER_S
 from surface_following_core.urdf import (
     JointLimits,
     arm_from_urdf,
@@ -122,13 +124,8 @@ from surface_following_core.validation import (
     positive,
 )
 
-NS_PER_S = 1_000_000_000
 #: Bullet's default (0.2 m/s) would switch restitution off at the paper's impact speeds.
 RESTITUTION_VELOCITY_THRESHOLD_MPS = 1e-3
-
-_JOINT_NAMES = ("joint1", "joint2")
-_SENSOR_JOINT = "ft_sensor_joint"
-_TIP_LINK = "tool_link"
 
 
 def _int(name: str, value: object, minimum: int) -> int:
@@ -532,14 +529,14 @@ class ArmPlant:
             info = p.getJointInfo(arm, index, physicsClientId=cid)
             joints[info[1].decode()] = index
             links[info[12].decode()] = index
-        for name in (*_JOINT_NAMES, _SENSOR_JOINT):
+        for name in (*JOINT_NAMES, SENSOR_JOINT):
             if name not in joints:
                 raise ConfigError(f"{arm_file}: pybullet finds no joint {name!r}")
-        if _TIP_LINK not in links:
-            raise ConfigError(f"{arm_file}: pybullet finds no link {_TIP_LINK!r}")
-        self._joints = [joints[name] for name in _JOINT_NAMES]
-        self._sensor = joints[_SENSOR_JOINT]
-        self._tip = links[_TIP_LINK]
+        if TIP_LINK not in links:
+            raise ConfigError(f"{arm_file}: pybullet finds no link {TIP_LINK!r}")
+        self._joints = [joints[name] for name in JOINT_NAMES]
+        self._sensor = joints[SENSOR_JOINT]
+        self._tip = links[TIP_LINK]
 
         # pybullet reports the joint reaction in the child's inertial frame: it must be the
         # sensor frame for the raw sample to be in the sensor frame.
