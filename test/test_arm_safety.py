@@ -62,8 +62,8 @@ class Probe:
 
     policy: Policy
     states: dict[int, JointState] = field(default_factory=dict)
-    safety: list[tuple[float, dict[str, str], str]] = field(default_factory=list)
-    last_command_at: float = 0.0
+    # each /arm_sim/safety report: (header stamp [ns], key values, fault)
+    safety: list[tuple[int, dict[str, str], str]] = field(default_factory=list)
 
     def on_state(self, message: JointState) -> None:
         stamp = conversions.from_time(message.header.stamp)
@@ -72,12 +72,19 @@ class Probe:
         self.states[stamp] = message
         for reply in self.policy(stamp // MS):
             self.publisher.publish(reply)
-            self.last_command_at = time.monotonic()
 
     def on_safety(self, message: DiagnosticArray) -> None:
         (status,) = message.status
         values = {kv.key: kv.value for kv in status.values}
-        self.safety.append((time.monotonic(), values, status.message))
+        self.safety.append((conversions.from_time(message.header.stamp), values, status.message))
+
+    def holds_the_end(self) -> bool:
+        """The terminal safety report ('stopped' or 'done') and the joint state of its step
+        have arrived: arm_sim publishes nothing after them."""
+        if not self.safety:
+            return False
+        stamp, values, _ = self.safety[-1]
+        return values["state"] in ("stopped", "done") and stamp in self.states
 
     def series(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(velocity, effort, position)`` per step, (n, 2) each, steps 0 … n−1."""
@@ -102,10 +109,13 @@ class Run:
 def run_arm_sim(
     policy: Policy, overrides: list[str], tmp_path: Path, interrupt_at_step: int | None
 ) -> Run:
-    """Run arm_sim with the probe as its controller until it exits (30 s: a failure guard).
+    """Run arm_sim with the probe as its controller until it exits and the probe holds its
+    end (30 s: a failure guard).
 
     With ``interrupt_at_step``, SIGINT is sent as soon as the joint state of that step has
     arrived (an event, not a wall-clock wait): arm_sim is then waiting for its command.
+    arm_sim exits only when its readers acknowledged every message, so the probe then
+    spins until it has taken the terminal safety report and the joint state of its step.
     """
     log_path = tmp_path / "arm_sim.log"
     args = ["--ros-args", "--params-file", str(default_params_file())]
@@ -146,15 +156,13 @@ def run_arm_sim(
             executor.spin_until_future_complete(future, timeout_sec=10.0)
             assert future.result() is not None
             assert future.result().success
-            probe.last_command_at = time.monotonic()
             while process.poll() is None and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.02)
                 arrived = interrupt_at_step is not None and interrupt_at_step * MS in probe.states
                 if arrived and stopped_at < 0:
                     stopped_at = interrupt_at_step
                     process.send_signal(signal.SIGINT)
-            end = time.monotonic() + 0.5  # the last reliable messages
-            while time.monotonic() < end:
+            while not probe.holds_the_end() and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.02)
         finally:
             if process.poll() is None:
@@ -264,15 +272,25 @@ def watchdog_trip(tmp_path_factory) -> Run:
     )
 
 
-def test_watchdog_publishes_the_fault_within_the_timeout(watchdog_trip: Run) -> None:
+def test_watchdog_trips_while_the_plant_waits_for_the_missing_command(
+    watchdog_trip: Run,
+) -> None:
+    # When it trips is timed by its unit test (test_actuator_safety, an injected clock);
+    # here: what it does, in order, on the real node.
     probe = watchdog_trip.probe
-    trips = [(at, values) for at, values, fault in probe.safety if fault == "command_timeout"]
+    trips = [
+        (stamp, values) for stamp, values, fault in probe.safety if fault == "command_timeout"
+    ]
     assert trips, probe.safety
-    at, values = trips[0]
+    stamp, values = trips[0]
     assert values["watchdog_trips"] == "1"
-    assert WATCHDOG_TIMEOUT_S <= at - probe.last_command_at < WATCHDOG_TIMEOUT_S + 2.0
-    assert "watchdog: no command for step 30" in watchdog_trip.log
-    assert "republishing" in watchdog_trip.log  # the retransmission came first
+    assert values["state"] == "braking"
+    assert stamp == 30 * MS  # the plant did not step without a command
+    log = watchdog_trip.log
+    assert f"watchdog: no command for step 30 within {WATCHDOG_TIMEOUT_S} s" in log
+    assert "no command for step 30 after 0.3 s: republishing" in log
+    # the lost command was first asked for again: the watchdog waits longer than that
+    assert log.index("republishing") < log.index("watchdog: no command")
 
 
 def test_watchdog_brakes_the_arm_to_still_and_exits_non_zero(watchdog_trip: Run) -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 
 import pytest
@@ -58,11 +57,9 @@ def test_the_report_of_a_node_that_has_gone_expires(spinner) -> None:
     assert wait_until(lambda: {"stays", "leaves"} <= set(reader.latest), 20.0)
     spinner.executor.remove_node(leaves)
     leaves.destroy_node()
-    time.sleep(0.3)  # a report still on its way arrives
-    last = reader.received_at("leaves")
-    assert wait_until(lambda: "leaves" not in reader.latest, timeout_s=REPORT_EXPIRY_S + 5.0)
-    # dropped only once its last report is REPORT_EXPIRY_S old, not at a missed repeat
-    assert time.monotonic() - last >= REPORT_EXPIRY_S
+    # when it expires (REPORT_EXPIRY_S after its last report, not at a missed repeat) is
+    # tested with an injected clock in src/surface_following/test/graph/test_match_reports.py
+    assert wait_until(lambda: "leaves" not in reader.latest, timeout_s=REPORT_EXPIRY_S + 30.0)
     assert "stays" in reader.latest  # repeated every REPEAT_AFTER_S, so never stale
 
 
