@@ -29,11 +29,9 @@ from graph_probe import Capture, run_graph
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from surface_following.bags.runs import TruncatedBagError, load_run
+from surface_following.bags import PARAMS_KEY, TruncatedBagError, load_run
 from surface_following.graph import conversions, topics
 from surface_following.run import bringup, inprocess
-
-PARAMS_KEY = "surface_following/params"
 
 # Short CDABC segments: one cycle takes ~3 s of sim time instead of ~5 s.
 # Machinery tests (bags, recording, replay, report) run one short cycle on the soft 15 kN/m

@@ -6,7 +6,7 @@ a required topic or with a mistyped one, a recording left as the recorder leaves
 is killed (no metadata.yaml, a chunk cut in the middle). Each tool must answer with one
 ``<tool>: error:`` line naming the bag and what is wrong, its own non-zero exit code
 (bag: 1, report: 1, replay: 2) and no traceback. The fixture bags are written with the
-project's own writer (`bagio.BagWriter`, as the recorder writes) in milliseconds; the
+project's own writer (`bags.BagWriter`, as the recorder writes) in milliseconds; the
 command-line tests run the installed executables.
 """
 
@@ -23,9 +23,9 @@ import pytest
 import yaml
 from rclpy.serialization import serialize_message
 
+from surface_following import bags
 from surface_following.analysis import report
-from surface_following.bags import bagio
-from surface_following.bags.runs import PARAMS_KEY, REQUIRED_PARAMS, TOPIC_TYPES
+from surface_following.bags import PARAMS_KEY, REQUIRED_PARAMS, TOPIC_TYPES
 from surface_following.cli import bag as bag_cli
 from surface_following.cli import replay
 from surface_following.graph import topics
@@ -68,11 +68,10 @@ def write_bag(
     """
     types = dict(TOPIC_TYPES if types is None else types)
     custom = {PARAMS_KEY: json.dumps(PARAMS), **(custom_data or {})}
-    writer = bagio.BagWriter(path, custom_data=custom)
+    writer = bags.BagWriter(path, custom_data=custom)
     writer.open()
     ids = {
-        topic: writer.add_topic(bagio.TopicSpec(topic, msgtype))
-        for topic, msgtype in types.items()
+        topic: writer.add_topic(bags.TopicSpec(topic, msgtype)) for topic, msgtype in types.items()
     }
     data = {topic: payload(topic) for topic in types}  # the graph's type, whatever is declared
     for k in range(messages):
@@ -89,7 +88,7 @@ def write_bag(
 
 def edit_metadata(bag: Path, change: Callable[[list[dict]], None]) -> None:
     """Apply ``change`` to the ``topics_with_message_count`` list of ``bag``'s metadata.yaml."""
-    path = bag / bagio.METADATA_FILE
+    path = bag / bags.METADATA_FILE
     document = yaml.safe_load(path.read_text())
     change(document["rosbag2_bagfile_information"]["topics_with_message_count"])
     path.write_text(yaml.safe_dump(document, sort_keys=False))
@@ -169,7 +168,7 @@ def test_a_metadata_file_that_is_not_rosbag2_metadata_is_refused(
 @pytest.mark.parametrize("tool", TOOLS)
 def test_a_storage_file_that_is_not_mcap_is_refused(tool: str, tmp_path: Path, capsys) -> None:
     bag = write_bag(tmp_path / "run")
-    mcap_of(bag).write_bytes(b"this is not an mcap file" + bagio.MCAP_MAGIC)
+    mcap_of(bag).write_bytes(b"this is not an mcap file" + bags.MCAP_MAGIC)
     line = run_tool(tool, bag, capsys)
     assert str(bag) in line
 
@@ -232,9 +231,9 @@ def test_report_names_a_topic_recorded_with_the_wrong_type(tmp_path: Path, capsy
 
 def test_report_names_a_missing_run_parameter(tmp_path: Path, capsys) -> None:
     bag = tmp_path / "no_params"
-    writer = bagio.BagWriter(bag)
+    writer = bags.BagWriter(bag)
     with writer:
-        writer.add_topic(bagio.TopicSpec(topics.JOINT_STATES, TOPIC_TYPES[topics.JOINT_STATES]))
+        writer.add_topic(bags.TopicSpec(topics.JOINT_STATES, TOPIC_TYPES[topics.JOINT_STATES]))
     line = run_tool("report", bag, capsys)
     assert "no run parameters" in line
     assert all(key not in line for key in REQUIRED_PARAMS[1:])  # one clear reason, no dump
@@ -278,11 +277,9 @@ def test_metadata_giving_a_topic_another_type_than_the_mcap_file_is_refused(
 
 def test_replay_names_a_topic_whose_type_is_not_installed(tmp_path: Path, capsys) -> None:
     bag = tmp_path / "foreign"
-    writer = bagio.BagWriter(bag)
+    writer = bags.BagWriter(bag)
     with writer:
-        spec = bagio.TopicSpec(
-            "/foreign", "foreign_msgs/msg/Thing", type_hash="RIHS01_" + "0" * 64
-        )
+        spec = bags.TopicSpec("/foreign", "foreign_msgs/msg/Thing", type_hash="RIHS01_" + "0" * 64)
         writer.write(writer.add_topic(spec), 1, b"\x00\x01\x00\x00")
     line = run_tool("replay", bag, capsys)
     assert "topic /foreign" in line
@@ -303,7 +300,7 @@ def digest(path: Path) -> str:
 
 
 def stored(bag: Path) -> list[tuple[str, int, bytes]]:
-    return [(m.topic, m.stamp_ns, m.data) for m in bagio.read_raw(bag)]
+    return [(m.topic, m.stamp_ns, m.data) for m in bags.read_raw(bag)]
 
 
 def killed_recording(tmp_path: Path) -> tuple[Path, list[tuple[str, int, bytes]]]:
@@ -325,35 +322,35 @@ def test_repair_recovers_every_flushed_message_and_keeps_the_original(tmp_path: 
     bag, flushed = killed_recording(tmp_path)
     original = mcap_of(bag)
     before = digest(original)
-    result = bagio.repair(bag)
+    result = bags.repair(bag)
     assert result.repaired
     assert result.lost_bytes == 500
     kept = bag / f"{original.name}.orig"
     assert digest(kept) == before  # the original bytes are untouched
-    info = bagio.inspect(bag)  # metadata.yaml and a complete MCAP file again
+    info = bags.inspect(bag)  # metadata.yaml and a complete MCAP file again
     assert info.message_count == len(flushed)
     assert sorted(stored(bag)) == sorted(flushed)
     for topic, msgtype in TOPIC_TYPES.items():
         entry = info.topic(topic)
         assert entry.msgtype == msgtype
         assert entry.message_count == 3 * FLUSH_EVERY
-        assert entry.type_hash == bagio.message_definition(msgtype)[1]
+        assert entry.type_hash == bags.message_definition(msgtype)[1]
     assert info.start_ns == START_NS
     assert info.duration_ns == (3 * FLUSH_EVERY - 1) * STEP_NS
     assert info.custom_data["experiment"] == "broken"  # recovered from the MCAP file
     assert json.loads(info.custom_data[PARAMS_KEY]) == PARAMS
-    assert "truncated recording" in info.custom_data[bagio.REPAIRED_KEY]
-    assert "the last 500 bytes were incomplete" in info.custom_data[bagio.REPAIRED_KEY]
+    assert "truncated recording" in info.custom_data[bags.REPAIRED_KEY]
+    assert "the last 500 bytes were incomplete" in info.custom_data[bags.REPAIRED_KEY]
 
 
 def test_repair_of_a_cut_closed_bag_keeps_its_metadata_file(tmp_path: Path) -> None:
     bag = write_bag(tmp_path / "cut")
     metadata = (bag / "metadata.yaml").read_text()
     cut(mcap_of(bag), 0.6)
-    result = bagio.repair(bag)
+    result = bags.repair(bag)
     assert result.repaired
     assert (bag / "metadata.yaml.orig").read_text() == metadata
-    info = bagio.inspect(bag)
+    info = bags.inspect(bag)
     assert 0 < info.message_count < MESSAGES_PER_TOPIC * len(TOPIC_TYPES)
     assert info.message_count % len(TOPIC_TYPES) == 0  # whole chunks only
 
@@ -384,7 +381,7 @@ def test_repair_refuses_what_is_not_a_bag(make: str, tmp_path: Path, capsys) -> 
 
 def test_report_refuses_a_repaired_bag_unless_accepted(tmp_path: Path, capsys) -> None:
     bag, _ = killed_recording(tmp_path)
-    bagio.repair(bag)
+    bags.repair(bag)
     line = run_tool("report", bag, capsys)
     assert "truncated bag: repaired by `bag repair`" in line
     assert "--accept-truncated" in line

@@ -26,7 +26,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from test_graph_lockstep import TRANSITION_5MM, reference
 
-from surface_following.bags import bagio
+from surface_following import bags
 from surface_following.graph import conversions, topics
 from surface_following.run.bringup import executable
 
@@ -156,7 +156,7 @@ def test_the_run_across_hosts_equals_the_in_process_loop_on_every_step(
 ) -> None:
     commands = [
         deserialize_message(raw.data, JointState)
-        for raw in bagio.read_raw(recorded_across_hosts, [topics.JOINT_COMMANDS])
+        for raw in bags.read_raw(recorded_across_hosts, [topics.JOINT_COMMANDS])
     ]
     stamps = np.array([conversions.from_time(m.header.stamp) for m in commands])
     torques = np.array([list(m.effort) for m in commands])

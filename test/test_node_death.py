@@ -41,7 +41,7 @@ import pytest
 from graph_kill import KillRun, StatusView, node_processes, run_and_kill, statuses
 from test_contact_cases_graph import BOUNCES_IN_TRANSITION, PINNED
 
-from surface_following.bags import bagio
+from surface_following import bags
 from surface_following.graph import conversions, topics
 from surface_following.run.bringup import NODES, executable
 
@@ -298,5 +298,5 @@ def test_sigkill_during_an_experiment_stops_it_and_names_the_process(
     assert "Traceback" not in stderr
     assert run_processes(log_dir) == {}, "processes of the run are left behind"
     if victim != "record":
-        info = bagio.inspect(run_dir)  # closed cleanly: metadata written, data readable
+        info = bags.inspect(run_dir)  # closed cleanly: metadata written, data readable
         assert info.message_count > 0

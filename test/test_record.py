@@ -36,7 +36,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 import surface_following
-from surface_following.bags import bagio
+from surface_following import bags as bagio
 from surface_following.cli import bag as bag_cli
 from surface_following.cli.record import (
     RecordError,

@@ -20,7 +20,7 @@ from bag_fixtures import SHORT_RUN, merged_params, record_run, write_bag
 from graph_probe import Capture
 
 from surface_following.analysis import report
-from surface_following.bags.runs import load_run
+from surface_following.bags import load_run
 from surface_following.graph import topics
 
 CASES = {

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from surface_following.bags.runs import load_run
+from surface_following.bags import load_run
 from surface_following.run import bringup, experiment
 
 CYCLES = int(os.environ.get("SURFACE_FOLLOWING_SOAK_CYCLES", "30"))

@@ -25,7 +25,7 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from surface_following.bags.runs import PARAMS_KEY, TOPIC_TYPES
+from surface_following.bags import PARAMS_KEY, TOPIC_TYPES
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 MS = 1_000_000

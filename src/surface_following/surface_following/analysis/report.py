@@ -1,7 +1,7 @@
 """report: figures, metrics and the paper's claims of one run or a sweep, from the bags alone.
 
 ``report BAG_OR_SWEEP_DIR [--out DIR] [--accept-truncated]`` loads every run's bag with
-:func:`surface_following.bags.runs.load_run` (a sweep's runs are its subdirectories holding a
+:func:`surface_following.bags.load_run` (a sweep's runs are its subdirectories holding a
 ``metadata.yaml``), computes the metrics with ``surface_following_core.metrics`` and writes
 into ``<dir>/report/`` (default): Figs. 4–7 of the paper, a phase timeline, ``V(t)`` through
 each transition, raw vs filtered F/T around the first impact, ``metrics.csv``,
@@ -31,16 +31,16 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from surface_following.bags.runs import (
-    NS_PER_S,
+from surface_following.bags import (
+    BagError,
     RunData,
-    RunDataError,
     TruncatedBagError,
     load_run,
 )
 from surface_following_core import metrics as core
 from surface_following_core.control import lyapunov
 from surface_following_core.errors import SurfaceFollowingError
+from surface_following_core.units import NS_PER_S
 
 # Metric settings (stated in report.md).
 IMPACT_WINDOW_S = 0.1  # peak impact force: largest f_n this long after each impact onset
@@ -1174,7 +1174,7 @@ def main(args: list[str] | None = None) -> int:
     except TruncatedBagError as error:
         print(f"report: error: {error} (--accept-truncated reports on it anyway)", file=sys.stderr)
         return 1
-    except (RunDataError, ReportError, SurfaceFollowingError) as error:
+    except (BagError, ReportError, SurfaceFollowingError) as error:
         print(f"report: error: {error}", file=sys.stderr)
         return 1
     except OSError as error:

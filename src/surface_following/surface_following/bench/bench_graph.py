@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from surface_following.bags import bagio
+from surface_following import bags
 from surface_following.graph import topics
 from surface_following.run import bringup, experiment, inprocess
 from surface_following_core.units import NS_PER_S
@@ -112,7 +112,7 @@ def hop_latencies(bag: Path, servo_period_ns: int, skip_steps: int = 200) -> lis
     """
     wanted = {topic for _, a, b, _ in HOPS for topic in (a, b)}
     received: dict[str, dict[int, int]] = {topic: {} for topic in wanted}
-    for raw in bagio.read_raw(bag, sorted(wanted)):
+    for raw in bags.read_raw(bag, sorted(wanted)):
         received[raw.topic].setdefault(_header_stamp(raw.data), raw.stamp_ns)
     rows = []
     for name, source, target, offset in HOPS:

@@ -163,9 +163,9 @@ def _stop_recorder(recorder: _Process, timeout_s: float = 30.0) -> None:
 
 
 def _recorded_counts(bag: Path) -> dict[str, int]:
-    from surface_following.bags import bagio
+    from surface_following import bags
 
-    return {topic.name: topic.message_count for topic in bagio.inspect(bag).topics}
+    return {topic.name: topic.message_count for topic in bags.inspect(bag).topics}
 
 
 _claimed: list[int] = []

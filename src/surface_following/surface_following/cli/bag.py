@@ -22,11 +22,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from surface_following.bags.bagio import BagError, BagInfo, RepairResult, inspect, repair
+from surface_following.bags import REPAIRED_KEY, BagError, BagInfo, RepairResult, inspect, repair
+from surface_following_core.units import NS_PER_S
 
 EXIT_ERROR = 1
 INDENT = 19  # width of the longest label ("Topic information: "), as ros2 bag info
-NS_PER_S = 1_000_000_000
 
 
 def format_size(size_bytes: int) -> str:
@@ -120,8 +120,7 @@ def main(args: list[str] | None = None) -> int:
         help="rebuild a bag whose recording was killed (keeps the originals as *.orig)",
         description="Rebuild metadata.yaml and a complete MCAP file from what a killed "
         "recording left on disk; every readable message is kept, the original files are "
-        "renamed *.orig, custom_data gets surface_following.repaired. A complete bag is "
-        "left as it is.",
+        f"renamed *.orig, custom_data gets {REPAIRED_KEY}. A complete bag is left as it is.",
     )
     repair_parser.add_argument("bag", type=Path, metavar="BAG", help="bag directory")
     options = parser.parse_args(args)

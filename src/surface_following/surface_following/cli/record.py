@@ -20,10 +20,14 @@ sequence numbers (messages that never reached the recorder) are logged and store
 ``surface_following.lost_messages`` in ``custom_data``.
 
 The run's software version (``surface_following.__version__`` and ``git describe`` when
-available), the command line, the stamp clock, ``--custom-data KEY=VALUE`` pairs and the
-text of each ``--params-file`` are stored in ``custom_data``; each parameter file is also
-copied into the bag directory under its own name when the recording starts (so
-``experiment``'s ``params.yaml`` is there even if the recorder is killed).
+available), the command line, the stamp clock, ``--custom-data KEY=VALUE`` pairs, the
+names of the ``--params-file`` files and the text of each are stored in ``custom_data``
+(keys in ``bags/format.py``; the text of a ``params.yaml`` is what the run loader reads, so
+``experiment``'s bags carry their run's parameters). Paths of the recording machine are
+not stored: the command line keeps names only (the bag's, the parameter files'). Each
+parameter file is also copied into the bag directory under its own name when the
+recording starts (so ``experiment``'s ``params.yaml`` is there even if the recorder is
+killed).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib
+import os
 import re
 import shlex
 import signal
@@ -65,9 +70,22 @@ from rosbags.interfaces import (
 )
 
 import surface_following
-from surface_following.bags.bagio import BagError, BagWriter, TopicSpec
+from surface_following.bags import (
+    CUSTOM_PREFIX,
+    LOST_MESSAGES_KEY,
+    METADATA_FILE,
+    PARAMS_FILES_KEY,
+    RECORD_COMMAND_KEY,
+    STAMP_CLOCK_KEY,
+    VERSION_KEY,
+    BagError,
+    BagWriter,
+    TopicSpec,
+    params_key,
+)
 from surface_following.graph import dds_profile
 from surface_following.graph.match_report import MatchReporter
+from surface_following_core.units import NS_PER_S
 
 EXIT_ERROR = 1
 # Subscription depth: the DDS reader buffers this many messages per topic while Python is
@@ -78,8 +96,6 @@ RECORD_DEPTH = 10_000
 # /clock value when a message is taken, so the pause is short then.
 BATCH_S = 0.02
 BATCH_SIM_TIME_S = 0.002
-CUSTOM_PREFIX = "surface_following."
-NS_PER_S = 1_000_000_000
 
 
 @dataclass
@@ -196,7 +212,7 @@ def parse_args(argv: Sequence[str]) -> RecordOptions:
     if len(set(names)) != len(names):
         raise RecordError(f"--params-file names must differ, got {names}")
     for name in names:
-        if name == "metadata.yaml" or name.endswith(".mcap"):
+        if name == METADATA_FILE or name.endswith(".mcap"):
             raise RecordError(
                 f"--params-file {name}: the bag's own files have that name; rename the file"
             )
@@ -306,21 +322,49 @@ def message_class(msgtype: str) -> type | None:
     return getattr(module, parts[2], None)
 
 
+def portable_command(argv: Sequence[str], options: RecordOptions) -> list[str]:
+    """``argv`` without the recording machine's paths: the output becomes the bag's name,
+    each ``--params-file`` its file name (its copy in the bag), any other absolute path of
+    an existing file its name. Topic names and regular expressions are kept."""
+    names = {os.path.normpath(options.output): options.output.name}
+    names.update({os.path.normpath(p): p.name for p in options.params_files})
+
+    def portable(value: str) -> str:
+        if not value:
+            return value
+        normal = os.path.normpath(value)
+        if normal in names:
+            return names[normal]
+        if os.path.isabs(value) and os.path.exists(value) and value != os.sep:
+            return os.path.basename(normal)
+        return value
+
+    kept = []
+    for token in argv:
+        option, sep, value = token.partition("=")
+        if sep and option.startswith("--"):
+            kept.append(f"{option}={portable(value)}")
+        elif token.startswith("-o") and len(token) > 2 and not token.startswith("--"):
+            kept.append("-o" + portable(token[2:]))
+        else:
+            kept.append(portable(token))
+    return kept
+
+
 def run_custom_data(options: RecordOptions, argv: Sequence[str], sim_time: bool) -> dict:
-    """Everything the bag's ``custom_data`` holds besides the user's pairs."""
+    """Everything the bag's ``custom_data`` holds besides the user's pairs (names, never
+    the recording machine's paths: the bag may be read elsewhere)."""
     data = {
-        f"{CUSTOM_PREFIX}version": software_version(),
-        f"{CUSTOM_PREFIX}record_command": shlex.join(["record", *argv]),
-        f"{CUSTOM_PREFIX}stamp_clock": (
+        VERSION_KEY: software_version(),
+        RECORD_COMMAND_KEY: shlex.join(["record", *portable_command(argv, options)]),
+        STAMP_CLOCK_KEY: (
             "receive time, sim time (/clock)" if sim_time else "receive time, system time"
         ),
     }
     if options.params_files:
-        data[f"{CUSTOM_PREFIX}params_files"] = ",".join(
-            str(p.resolve()) for p in options.params_files
-        )
+        data[PARAMS_FILES_KEY] = ",".join(p.name for p in options.params_files)
     for path in options.params_files:
-        data[f"{CUSTOM_PREFIX}params.{path.name}"] = path.read_text(encoding="utf-8")
+        data[params_key(path.name)] = path.read_text(encoding="utf-8")
     return {**data, **options.custom_data}
 
 
@@ -482,7 +526,7 @@ class RecorderNode(Node):
             self._bag.write_many(self._buffer)
             self._buffer.clear()
         lost = self.lost_messages()
-        self._bag.set_custom_data(f"{CUSTOM_PREFIX}lost_messages", str(sum(lost.values())))
+        self._bag.set_custom_data(LOST_MESSAGES_KEY, str(sum(lost.values())))
         if lost:
             self.get_logger().warning(f"messages lost before they reached the recorder: {lost}")
         self._bag.close()

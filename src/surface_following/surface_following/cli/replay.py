@@ -49,7 +49,6 @@ from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
@@ -64,20 +63,19 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 from rclpy.validate_full_topic_name import validate_full_topic_name
-from rosbags.interfaces import Connection, Qos, QosDurability, QosHistory, QosReliability
-from rosbags.rosbag2 import Reader
-from rosbags.rosbag2.errors import ReaderError
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosReliability
 from rosgraph_msgs.msg import Clock
 
-from surface_following.bags import bagio
+from surface_following import bags
+from surface_following.bags import Bag, BagError, RawMessage
 from surface_following.cli import inspect_tools
 from surface_following.cli.inspect_tools import InspectError, MessageTypeError
 from surface_following.graph import dds_profile
 from surface_following.graph.match_report import MatchReporter, MatchReports
+from surface_following_core.units import NS_PER_S
 
 CLOCK_TOPIC = "/clock"
 DEFAULT_DEPTH = 1000
-NS_PER_S = 1_000_000_000
 EXIT_OK = 0
 EXIT_TIMEOUT = 1
 EXIT_INPUT = 2
@@ -97,14 +95,13 @@ class ReplayError(RuntimeError):
 
 
 @dataclass(frozen=True)
-class BagTopic:
-    """One recorded topic: type, the QoS to offer, its connections in the bag."""
+class ReplayTopic:
+    """One recorded topic: type, the QoS to offer, its message count in the bag."""
 
     name: str
     type_name: str
     qos: QoSProfile
     message_count: int
-    connections: tuple[Connection, ...]
 
 
 def qos_from_offers(offers: Sequence[Qos]) -> QoSProfile:
@@ -137,40 +134,26 @@ def qos_from_offers(offers: Sequence[Qos]) -> QoSProfile:
     )
 
 
-def open_bag(path: Path) -> tuple[Reader, dict[str, BagTopic]]:
-    """Open a rosbag2 directory (or a bare ``.mcap``/``.db3`` file) and list its topics."""
-    if not path.exists():
-        raise ReplayError(f"bag {path} does not exist")
-    if path.is_dir() and not (path / "metadata.yaml").is_file():
-        hint = ""
-        if any(path.glob("*.mcap")):
-            hint = f" (a killed recording? `bag repair {path}` rebuilds it)"
-        raise ReplayError(f"{path} is not a rosbag2 bag: it has no metadata.yaml{hint}")
-    if path.is_dir():  # truncated, metadata.yaml disagreeing with the MCAP file
-        try:
-            bagio.inspect(path)
-        except bagio.BagError as error:
-            raise ReplayError(f"bag {error}") from None
+def open_bag(path: Path) -> tuple[Bag, dict[str, ReplayTopic]]:
+    """Open a rosbag2 directory (or a bare ``.mcap`` file) and list its topics.
+
+    The bag must be complete: a truncated one (``bag repair`` rebuilds it), metadata.yaml
+    disagreeing with the MCAP file, a topic recorded with several types are refused.
+    """
     try:
-        reader = Reader(path)
-        reader.open()
-    except (ReaderError, FileNotFoundError, OSError) as error:
-        raise ReplayError(f"cannot read bag {path}: {error}") from None
-    topics: dict[str, BagTopic] = {}
-    for name, info in reader.topics.items():
-        if info.msgtype is None:
-            reader.close()
-            types = sorted({c.msgtype for c in info.connections})
-            raise ReplayError(f"bag {path}: topic {name} was recorded with several types {types}")
-        offers = [q for c in info.connections for q in c.ext.offered_qos_profiles]
-        topics[name] = BagTopic(
+        bag = bags.open_bag(path, bare_file=True)
+    except BagError as error:
+        raise ReplayError(f"bag {error}") from None
+    topics = {
+        name: ReplayTopic(
             name=name,
-            type_name=info.msgtype,
-            qos=qos_from_offers(offers),
-            message_count=info.msgcount,
-            connections=tuple(info.connections),
+            type_name=topic.msgtype,
+            qos=qos_from_offers(topic.offered_qos),
+            message_count=topic.message_count,
         )
-    return reader, topics
+        for name, topic in bag.topics.items()
+    }
+    return bag, topics
 
 
 def normalise(topic: str) -> str:
@@ -244,7 +227,7 @@ class ReplayPlan:
     """What to publish and how; built from the command line and the bag."""
 
     bag: Path
-    topics: tuple[BagTopic, ...]
+    topics: tuple[ReplayTopic, ...]
     outputs: dict[str, str]  # bag topic -> published topic
     rate: float | None
     loop: bool
@@ -376,16 +359,15 @@ class ReplayNode(Node):
 
     # play ------------------------------------------------------------------------------
 
-    def play(self, messages: Iterator[tuple[Connection, int, Any]]) -> None:
-        """One pass over the bag's messages."""
+    def play(self, messages: Iterator[RawMessage]) -> None:
+        """One pass over the bag's messages (in timestamp order)."""
         plan = self._plan
         clock_period_ns = round(NS_PER_S / plan.clock_hz)
         wall_start = time.monotonic()
         bag_start: int | None = None
         origin_ns: int | None = None
         last_clock: int | None = None
-        for count, (connection, log_ns, data) in enumerate(messages):
-            topic = connection.topic
+        for count, (topic, _, log_ns, data) in enumerate(messages):
             bag_start = log_ns if bag_start is None else bag_start
             if plan.rate is not None:
                 self._sleep_until(wall_start + (log_ns - bag_start) / (NS_PER_S * plan.rate))
@@ -540,7 +522,7 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def make_plan(options: argparse.Namespace, topics: dict[str, BagTopic]) -> ReplayPlan:
+def make_plan(options: argparse.Namespace, topics: dict[str, ReplayTopic]) -> ReplayPlan:
     """Check the options against the bag's topics and settle the clock."""
     selected = select_topics(options.topics, list(topics))
     generate_clock = options.clock is True or (
@@ -590,9 +572,9 @@ def make_plan(options: argparse.Namespace, topics: dict[str, BagTopic]) -> Repla
 
 def main(args: list[str] | None = None) -> int:
     options = parser().parse_args(args)
-    reader: Reader | None = None
+    bag: Bag | None = None
     try:
-        reader, topics = open_bag(options.bag)
+        bag, topics = open_bag(options.bag)
         plan = make_plan(options, topics)
         for topic in plan.topics:  # fail before any ROS setup
             try:
@@ -600,8 +582,8 @@ def main(args: list[str] | None = None) -> int:
             except MessageTypeError as error:
                 raise ReplayError(f"bag {options.bag}: topic {topic.name}: {error}") from None
     except (ReplayError, MessageTypeError) as error:
-        if reader is not None:
-            reader.close()
+        if bag is not None:
+            bag.close()
         print(f"replay: error: {error}", file=sys.stderr)
         return error.code if isinstance(error, ReplayError) else EXIT_INPUT
     dds_profile.apply_default()
@@ -610,7 +592,7 @@ def main(args: list[str] | None = None) -> int:
     try:
         node = ReplayNode(plan)
         node.wait_until_ready()
-        connections = [c for t in plan.topics for c in t.connections]
+        replayed = [t.name for t in plan.topics]
         total = sum(t.message_count for t in plan.topics)
         print(
             f"replay: {plan.bag}: {total} messages on {len(plan.topics)} topic(s), "
@@ -620,7 +602,7 @@ def main(args: list[str] | None = None) -> int:
         )
         start = time.monotonic()
         while True:
-            node.play(reader.messages(connections=connections))
+            node.play(bag.messages(replayed))
             if not plan.loop:
                 break
         node.finish()
@@ -632,13 +614,13 @@ def main(args: list[str] | None = None) -> int:
     except (ReplayError, InspectError) as error:
         print(f"replay: error: {error}", file=sys.stderr)
         return error.code if isinstance(error, ReplayError) else EXIT_INPUT
-    except ReaderError as error:  # a damaged chunk found while playing
-        print(f"replay: error: bag {plan.bag}: unreadable data: {error}", file=sys.stderr)
+    except BagError as error:  # a damaged chunk found while playing
+        print(f"replay: error: bag {error}", file=sys.stderr)
         return EXIT_INPUT
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_INTERRUPTED
     finally:
-        reader.close()
+        bag.close()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -246,7 +246,7 @@ def impact_speed_mps(values: Mapping[str, Any]) -> float:
 
 
 def wall_normal(values: Mapping[str, Any]) -> np.ndarray:
-    """``n = (cos α, sin α)`` of the nominal wall, as :attr:`runs.RunData.wall_normal`."""
+    """``n = (cos α, sin α)`` of the nominal wall, as :attr:`bags.RunData.wall_normal`."""
     alpha = math.radians(float(values["wall_alpha_deg"]))
     return np.array([math.cos(alpha), math.sin(alpha)])
 
@@ -257,7 +257,7 @@ def servo_signals_from_log(
     """The report's :class:`~surface_following.analysis.report.ServoSignals` of an in-process run.
 
     Built from the arrays the graph would have recorded on the same stamps, with the
-    ground truth derived as :func:`surface_following.bags.runs.load_run` derives it from a bag:
+    ground truth derived as :func:`surface_following.bags.load_run` derives it from a bag:
     ``f_n = -nᵀ F_xy`` of the contact force and of the filtered F/T force, contact as
     ``f_n > 0``, penetration as ``nᵀ(x_tip − (d − ζ/cos α, 0))``.
     """

@@ -14,7 +14,8 @@ import pytest
 import synthetic_bag as sb
 
 from surface_following.analysis import report
-from surface_following.bags.runs import TRUE_CONTACT, load_run
+from surface_following.bags import load_run
+from surface_following.graph.contract import TRUE_CONTACT
 
 
 def png_size(path: Path) -> tuple[int, int]:

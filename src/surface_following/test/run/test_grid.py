@@ -18,7 +18,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from surface_following.analysis import report
-from surface_following.bags.runs import PARAMS_KEY, TOPIC_TYPES, load_run
+from surface_following.bags import PARAMS_KEY, TOPIC_TYPES, load_run
 from surface_following.params.parameters import ParameterError
 from surface_following.run import experiment, grid, inprocess
 from surface_following_core.errors import ConfigError

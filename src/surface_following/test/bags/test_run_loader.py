@@ -1,4 +1,4 @@
-"""Tests of the bag loader `surface_following.bags.runs` on synthetic bags written with rosbags."""
+"""The run loader (`surface_following.bags.load_run`) on synthetic bags written with rosbags."""
 
 from __future__ import annotations
 
@@ -11,9 +11,8 @@ import pytest
 import synthetic_bag as sb
 import yaml
 
-from surface_following.bags import runs
-from surface_following.graph import topics
-from surface_following.bags.runs import (
+from surface_following import bags
+from surface_following.bags import (
     BagReadError,
     MissingTopicError,
     NotABagError,
@@ -22,6 +21,7 @@ from surface_following.bags.runs import (
     TruncatedBagError,
     load_run,
 )
+from surface_following.graph import contract, topics
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,7 @@ def bag(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def run(bag) -> runs.RunData:
+def run(bag) -> bags.RunData:
     return load_run(bag)
 
 
@@ -39,7 +39,7 @@ def test_topic_table_matches_the_graph_table() -> None:
         topic: f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
         for topic, (cls, _) in topics.GRAPH.items()
     }
-    assert expected == runs.TOPIC_TYPES
+    assert expected == bags.TOPIC_TYPES
 
 
 def test_every_series_is_stamped_in_integer_nanoseconds_and_sorted(run) -> None:
@@ -172,14 +172,14 @@ def test_messages_of_changing_layout_decode_to_the_same_arrays(tmp_path, run) ->
 
 
 def test_a_missing_topic_is_named(tmp_path) -> None:
-    bag = sb.write_bag(tmp_path / "run", omit=[runs.TRUE_CONTACT])
+    bag = sb.write_bag(tmp_path / "run", omit=[contract.TRUE_CONTACT])
     with pytest.raises(MissingTopicError, match="/arm_sim/contact_wrench"):
         load_run(bag)
 
 
 def test_a_topic_with_another_type_is_named(tmp_path) -> None:
     bag = sb.write_bag(
-        tmp_path / "run", retype={runs.TRUE_CONTACT: "geometry_msgs/msg/PointStamped"}
+        tmp_path / "run", retype={contract.TRUE_CONTACT: "geometry_msgs/msg/PointStamped"}
     )
     with pytest.raises(
         TopicTypeError, match="contact_wrench has type geometry_msgs/msg/PointStamped"
@@ -188,7 +188,9 @@ def test_a_topic_with_another_type_is_named(tmp_path) -> None:
 
 
 def test_optional_topics_may_be_missing(tmp_path) -> None:
-    bag = sb.write_bag(tmp_path / "run", omit=[runs.CLOCK, runs.PHASE, runs.FT_TEMPERATURE])
+    bag = sb.write_bag(
+        tmp_path / "run", omit=[contract.CLOCK, contract.PHASE, contract.FT_TEMPERATURE]
+    )
     loaded = load_run(bag)
     assert loaded.clock_ns is None
     assert loaded.phase_messages is None
@@ -197,14 +199,14 @@ def test_optional_topics_may_be_missing(tmp_path) -> None:
 
 def test_a_repeated_lockstep_message_is_read_once(tmp_path) -> None:
     once = load_run(sb.write_bag(tmp_path / "once"))
-    repeated = load_run(sb.write_bag(tmp_path / "repeated", duplicate=runs.TRUE_TIP))
+    repeated = load_run(sb.write_bag(tmp_path / "repeated", duplicate=contract.TRUE_TIP))
     np.testing.assert_array_equal(repeated.penetration_m, once.penetration_m)
 
 
 def test_two_runs_in_one_bag_are_refused(tmp_path) -> None:
     refused = r"1001 repeated stamps of 2002, .*\(two runs in one bag\?\)"
     with pytest.raises(BagReadError, match=refused):
-        load_run(sb.write_bag(tmp_path / "run", run_twice=runs.TRUE_TIP))
+        load_run(sb.write_bag(tmp_path / "run", run_twice=contract.TRUE_TIP))
 
 
 def test_paths_that_are_not_bags_are_refused(tmp_path) -> None:
@@ -225,8 +227,8 @@ def test_paths_that_are_not_bags_are_refused(tmp_path) -> None:
 def test_an_unreadable_storage_file_is_a_read_error(tmp_path, bag) -> None:
     copy = tmp_path / "run"
     shutil.copytree(bag, copy)
-    sb.mcap_file(copy).write_bytes(b"this is not an mcap file" + runs.MCAP_MAGIC)
-    with pytest.raises(BagReadError, match="rosbags cannot read"):
+    sb.mcap_file(copy).write_bytes(b"this is not an mcap file" + bags.MCAP_MAGIC)
+    with pytest.raises(BagReadError, match="is not an MCAP file"):
         load_run(copy)
 
 
@@ -267,7 +269,7 @@ def test_metadata_counting_more_messages_than_the_file_holds_is_truncated(tmp_pa
     path = copy / "metadata.yaml"
     document = yaml.safe_load(path.read_text())
     for entry in document["rosbag2_bagfile_information"]["topics_with_message_count"]:
-        if entry["topic_metadata"]["name"] == runs.TRUE_TIP:
+        if entry["topic_metadata"]["name"] == contract.TRUE_TIP:
             entry["message_count"] += 5
     path.write_text(yaml.safe_dump(document))
     with pytest.raises(TruncatedBagError, match="/arm_sim/tip 1001/1006"):
@@ -291,7 +293,7 @@ def test_a_run_missing_only_part_of_the_tail_after_the_trajectory_is_complete(tm
 
 
 def test_a_gap_in_a_servo_rate_topic_makes_the_recording_incomplete(tmp_path) -> None:
-    bag = sb.write_bag(tmp_path / "run", drop={runs.TRUE_CONTACT: range(400, 410)})
+    bag = sb.write_bag(tmp_path / "run", drop={contract.TRUE_CONTACT: range(400, 410)})
     with pytest.raises(
         TruncatedBagError, match=r"contact_wrench lost 10 message\(s\), the first after 0\.399 s"
     ):
@@ -301,13 +303,13 @@ def test_a_gap_in_a_servo_rate_topic_makes_the_recording_incomplete(tmp_path) ->
 
 
 def test_a_recording_that_starts_late_is_incomplete(tmp_path) -> None:
-    bag = sb.write_bag(tmp_path / "run", drop={runs.SUPERVISOR_STATUS: range(5)})
+    bag = sb.write_bag(tmp_path / "run", drop={contract.SUPERVISOR_STATUS: range(5)})
     with pytest.raises(TruncatedBagError, match=r"status starts at 0\.005 s, not 0"):
         load_run(bag)
 
 
 def test_a_gap_in_the_raw_ft_samples_makes_the_recording_incomplete(tmp_path) -> None:
-    bag = sb.write_bag(tmp_path / "run", drop={runs.FT_RAW: range(30, 36)})
+    bag = sb.write_bag(tmp_path / "run", drop={contract.FT_RAW: range(30, 36)})
     with pytest.raises(TruncatedBagError, match=r"/ft_sensor/raw lost 6 sample\(s\)"):
         load_run(bag)
 
@@ -319,4 +321,4 @@ def test_params_text_may_be_a_ros_parameter_file() -> None:
             "arm_sim": {"ros__parameters": {"zeta_mm": 5.0}},
         }
     )
-    assert runs.parse_params_text(text, "test") == {"mode": "direct", "zeta_mm": 5.0}
+    assert bags.parse_params_text(text, "test") == {"mode": "direct", "zeta_mm": 5.0}

@@ -1,4 +1,4 @@
-"""bagio writes bags that the independent `mcap` library reads back, with the metadata that
+"""The writer writes bags that the independent `mcap` library reads back, with the metadata that
 Jazzy's ``ros2 bag info`` / ``ros2 bag play`` need; broken bags give BagError.
 
 Messages are real ROS types serialised with rclpy; read-back decodes with rclpy.
@@ -30,7 +30,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from surface_following.cli import bag as bag_cli
-from surface_following.bags import bagio
+from surface_following import bags
 
 INFINITE = QosTime(9223372036, 854775807)
 # What Jazzy's rclpy reports for the graph's publishers (history/depth are not advertised).
@@ -77,19 +77,19 @@ JOINT_BYTES: list[bytes] = []
 @pytest.fixture(scope="module")
 def written(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A bag of 50 steps: joint states, 3 wrenches per step, a latched string."""
-    path = tmp_path_factory.mktemp("bagio") / "run"
+    path = tmp_path_factory.mktemp("bags") / "run"
     JOINT_BYTES.clear()
-    with bagio.BagWriter(path, custom_data={"experiment": "unit"}) as writer:
+    with bags.BagWriter(path, custom_data={"experiment": "unit"}) as writer:
         joints = writer.add_topic(
-            bagio.TopicSpec(
+            bags.TopicSpec(
                 "/joint_states", "sensor_msgs/msg/JointState", (STREAM_QOS,), JOINT_STATE_HASH
             )
         )
         wrenches = writer.add_topic(
-            bagio.TopicSpec("/ft_sensor/raw", "geometry_msgs/msg/WrenchStamped", (STREAM_QOS,))
+            bags.TopicSpec("/ft_sensor/raw", "geometry_msgs/msg/WrenchStamped", (STREAM_QOS,))
         )
         phase = writer.add_topic(
-            bagio.TopicSpec("/phase", "std_msgs/msg/String", (LATCHED_QOS,), STRING_HASH)
+            bags.TopicSpec("/phase", "std_msgs/msg/String", (LATCHED_QOS,), STRING_HASH)
         )
         writer.write(phase, START_NS, serialize_message(String(data="FREE")))
         for k in range(STEPS):
@@ -232,22 +232,22 @@ def test_metadata_custom_data_holds_every_pair(written: Path) -> None:
     assert metadata(written)["custom_data"] == {"experiment": "unit", "late": "set before close"}
 
 
-# --------------------------------------------------------------------------- bagio readers
+# --------------------------------------------------------------------------- the reader
 
 
 def test_read_raw_returns_the_written_bytes_in_stamp_order(written: Path) -> None:
-    raw = list(bagio.read_raw(written, ["/joint_states"]))
+    raw = list(bags.read_raw(written, ["/joint_states"]))
     assert [r.data for r in raw] == JOINT_BYTES
     assert all(r.msgtype == "sensor_msgs/msg/JointState" for r in raw)
-    everything = [r.stamp_ns for r in bagio.read_raw(written)]
+    everything = [r.stamp_ns for r in bags.read_raw(written)]
     assert everything == sorted(everything)
     assert len(everything) == 1 + 4 * STEPS
 
 
 def test_read_messages_deserialises_fields(written: Path) -> None:
-    (phase,) = bagio.read_messages(written, ["/phase"])
+    (phase,) = bags.read_messages(written, ["/phase"])
     assert phase.message.data == "FREE"
-    joints = list(bagio.read_messages(written, ["/joint_states"]))
+    joints = list(bags.read_messages(written, ["/joint_states"]))
     assert [float(m.message.effort[0]) for m in joints] == [float(k) for k in range(STEPS)]
 
 
@@ -256,12 +256,12 @@ def test_read_messages_with_rclpy_decoder(written: Path) -> None:
         assert msgtype == "sensor_msgs/msg/JointState"
         return deserialize_message(data, JointState)
 
-    joints = [m.message for m in bagio.read_messages(written, ["/joint_states"], decode)]
+    joints = [m.message for m in bags.read_messages(written, ["/joint_states"], decode)]
     assert joints == [joint_state(k) for k in range(STEPS)]
 
 
 def test_inspect_summarises_the_bag(written: Path) -> None:
-    info = bagio.inspect(written)
+    info = bags.inspect(written)
     assert info.version == 9
     assert info.message_count == 1 + 4 * STEPS
     assert info.start_ns == START_NS
@@ -273,8 +273,8 @@ def test_inspect_summarises_the_bag(written: Path) -> None:
 
 
 def test_reading_an_unknown_topic_names_it(written: Path) -> None:
-    with pytest.raises(bagio.BagError, match="/nope"):
-        list(bagio.read_raw(written, ["/nope"]))
+    with pytest.raises(bags.BagError, match="/nope"):
+        list(bags.read_raw(written, ["/nope"]))
 
 
 def test_bag_info_prints_the_ros2_bag_info_summary(written: Path, capsys) -> None:
@@ -319,8 +319,8 @@ def complete_chunk_messages(data: bytes) -> list[tuple[str, int]]:
 
 def test_flushed_messages_survive_a_writer_that_never_closes(tmp_path: Path) -> None:
     path = tmp_path / "killed"
-    writer = bagio.BagWriter(path).open()
-    topic = writer.add_topic(bagio.TopicSpec("/joint_states", "sensor_msgs/msg/JointState"))
+    writer = bags.BagWriter(path).open()
+    topic = writer.add_topic(bags.TopicSpec("/joint_states", "sensor_msgs/msg/JointState"))
     for k in range(20):
         writer.write(topic, START_NS + k, serialize_message(joint_state(k)))
     writer.flush()
@@ -332,10 +332,10 @@ def test_flushed_messages_survive_a_writer_that_never_closes(tmp_path: Path) -> 
     assert complete_chunk_messages(snapshot) == [
         ("/joint_states", START_NS + k) for k in range(20)
     ]
-    with pytest.raises(bagio.BagError, match=r"metadata\.yaml is missing"):
-        bagio.inspect(path)
+    with pytest.raises(bags.BagError, match=r"metadata\.yaml is missing"):
+        bags.inspect(path)
     writer.close()
-    assert bagio.inspect(path).message_count == 25
+    assert bags.inspect(path).message_count == 25
 
 
 # --------------------------------------------------------------------------- broken bags
@@ -350,40 +350,40 @@ def broken_copy(written: Path, tmp_path: Path) -> Path:
 
 
 def test_a_missing_path_is_not_a_bag(tmp_path: Path) -> None:
-    with pytest.raises(bagio.BagError, match="no such bag directory"):
-        bagio.inspect(tmp_path / "absent")
+    with pytest.raises(bags.BagError, match="no such file or directory"):
+        bags.inspect(tmp_path / "absent")
 
 
 def test_a_plain_file_is_not_a_bag(tmp_path: Path) -> None:
     (tmp_path / "file.txt").write_text("hello")
-    with pytest.raises(bagio.BagError, match="is not a bag"):
-        bagio.inspect(tmp_path / "file.txt")
+    with pytest.raises(bags.BagError, match="is not a bag"):
+        bags.inspect(tmp_path / "file.txt")
 
 
 def test_a_directory_without_metadata_is_not_a_bag(written: Path, tmp_path: Path) -> None:
     copy = broken_copy(written, tmp_path)
     (copy / "metadata.yaml").unlink()
-    with pytest.raises(bagio.BagError, match=r"metadata\.yaml is missing"):
-        bagio.inspect(copy)
-    with pytest.raises(bagio.BagError, match=r"metadata\.yaml is missing"):
-        list(bagio.read_raw(copy))
+    with pytest.raises(bags.BagError, match=r"metadata\.yaml is missing"):
+        bags.inspect(copy)
+    with pytest.raises(bags.BagError, match=r"metadata\.yaml is missing"):
+        list(bags.read_raw(copy))
 
 
 def test_a_truncated_mcap_file_is_reported_as_truncated(written: Path, tmp_path: Path) -> None:
     copy = broken_copy(written, tmp_path)
     file = mcap_path(copy)
     file.write_bytes(file.read_bytes()[: file.stat().st_size // 2])
-    with pytest.raises(bagio.BagError, match="is truncated"):
-        bagio.inspect(copy)
-    with pytest.raises(bagio.BagError, match="is truncated"):
-        list(bagio.read_messages(copy))
+    with pytest.raises(bags.BagError, match="is truncated"):
+        bags.inspect(copy)
+    with pytest.raises(bags.BagError, match="is truncated"):
+        list(bags.read_messages(copy))
 
 
 def test_corrupt_metadata_is_reported(written: Path, tmp_path: Path) -> None:
     copy = broken_copy(written, tmp_path)
     (copy / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n")
-    with pytest.raises(bagio.BagError, match="corrupt metadata"):
-        bagio.inspect(copy)
+    with pytest.raises(bags.BagError, match="corrupt metadata"):
+        bags.inspect(copy)
 
 
 def test_metadata_missing_a_field_is_reported(written: Path, tmp_path: Path) -> None:
@@ -391,8 +391,8 @@ def test_metadata_missing_a_field_is_reported(written: Path, tmp_path: Path) -> 
     document = yaml.safe_load((copy / "metadata.yaml").read_text())
     del document["rosbag2_bagfile_information"]["relative_file_paths"]
     (copy / "metadata.yaml").write_text(yaml.safe_dump(document))
-    with pytest.raises(bagio.BagError, match="relative_file_paths"):
-        bagio.inspect(copy)
+    with pytest.raises(bags.BagError, match="relative_file_paths"):
+        bags.inspect(copy)
 
 
 def test_metadata_counts_that_disagree_with_the_mcap_file_are_reported(
@@ -402,8 +402,8 @@ def test_metadata_counts_that_disagree_with_the_mcap_file_are_reported(
     document = yaml.safe_load((copy / "metadata.yaml").read_text())
     document["rosbag2_bagfile_information"]["topics_with_message_count"][0]["message_count"] += 1
     (copy / "metadata.yaml").write_text(yaml.safe_dump(document))
-    with pytest.raises(bagio.BagError, match="corrupt metadata"):
-        bagio.inspect(copy)
+    with pytest.raises(bags.BagError, match="corrupt metadata"):
+        bags.inspect(copy)
 
 
 def test_an_unknown_storage_is_reported(written: Path, tmp_path: Path) -> None:
@@ -411,15 +411,15 @@ def test_an_unknown_storage_is_reported(written: Path, tmp_path: Path) -> None:
     document = yaml.safe_load((copy / "metadata.yaml").read_text())
     document["rosbag2_bagfile_information"]["storage_identifier"] = "sqlite3"
     (copy / "metadata.yaml").write_text(yaml.safe_dump(document))
-    with pytest.raises(bagio.BagError, match="unknown storage 'sqlite3'"):
-        bagio.inspect(copy)
+    with pytest.raises(bags.BagError, match="unknown storage 'sqlite3'"):
+        bags.inspect(copy)
 
 
 def test_a_file_that_is_not_mcap_is_reported(written: Path, tmp_path: Path) -> None:
     copy = broken_copy(written, tmp_path)
     mcap_path(copy).write_bytes(b"SQLite format 3\x00" + bytes(100))
-    with pytest.raises(bagio.BagError, match="is not an MCAP file"):
-        bagio.inspect(copy)
+    with pytest.raises(bags.BagError, match="is not an MCAP file"):
+        bags.inspect(copy)
 
 
 def test_bag_info_on_a_broken_bag_exits_1_with_one_line(tmp_path: Path, capsys) -> None:
@@ -431,12 +431,12 @@ def test_bag_info_on_a_broken_bag_exits_1_with_one_line(tmp_path: Path, capsys) 
 
 
 def test_writer_refuses_an_existing_directory(tmp_path: Path) -> None:
-    with pytest.raises(bagio.BagError, match="exists already"):
-        bagio.BagWriter(tmp_path)
+    with pytest.raises(bags.BagError, match="exists already"):
+        bags.BagWriter(tmp_path)
 
 
 def test_custom_data_values_must_be_strings(tmp_path: Path) -> None:
-    with bagio.BagWriter(tmp_path / "b") as writer, pytest.raises(bagio.BagError, match="string"):
+    with bags.BagWriter(tmp_path / "b") as writer, pytest.raises(bags.BagError, match="string"):
         writer.set_custom_data("n", 3)
 
 
@@ -450,10 +450,10 @@ def test_a_type_unknown_to_rosbags_is_defined_from_its_msg_file(
     share.mkdir(parents=True)
     (share / "Sample.msg").write_text("std_msgs/Header header\nfloat64[] values\n")
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "prefix"))
-    definition, type_hash = bagio.message_definition("sf_test_msgs/msg/Sample")
+    definition, type_hash = bags.message_definition("sf_test_msgs/msg/Sample")
     assert "float64[] values" in definition
     assert type_hash.startswith("RIHS01_")
-    store = bagio.typestore()
+    store = bags.typestore()
     sample = store.types["sf_test_msgs/msg/Sample"]
     header = store.types["std_msgs/msg/Header"]
     time = store.types["builtin_interfaces/msg/Time"]
@@ -464,17 +464,17 @@ def test_a_type_unknown_to_rosbags_is_defined_from_its_msg_file(
         "sf_test_msgs/msg/Sample",
     )
     path = tmp_path / "custom"
-    with bagio.BagWriter(path) as writer:
-        topic = writer.add_topic(bagio.TopicSpec("/samples", "sf_test_msgs/msg/Sample"))
+    with bags.BagWriter(path) as writer:
+        topic = writer.add_topic(bags.TopicSpec("/samples", "sf_test_msgs/msg/Sample"))
         writer.write(topic, START_NS, bytes(data))
-    (message,) = bagio.read_messages(path)
+    (message,) = bags.read_messages(path)
     assert list(message.message.values) == [1.5, 2.5]
     assert message.message.header.frame_id == "f"
 
 
 def test_a_type_without_definition_is_refused_when_no_hash_is_offered(tmp_path: Path) -> None:
     with (
-        bagio.BagWriter(tmp_path / "b") as writer,
-        pytest.raises(bagio.BagError, match="no definition"),
+        bags.BagWriter(tmp_path / "b") as writer,
+        pytest.raises(bags.BagError, match="no definition"),
     ):
-        writer.add_topic(bagio.TopicSpec("/x", "nobody_msgs/msg/Nothing"))
+        writer.add_topic(bags.TopicSpec("/x", "nobody_msgs/msg/Nothing"))
