@@ -19,7 +19,7 @@ import pytest
 from bag_fixtures import SHORT_RUN, merged_params, record_run, write_bag
 from graph_probe import Capture
 
-from surface_following.analysis import report
+from surface_following.analysis import metrics
 from surface_following.bags import load_run
 from surface_following.graph import topics
 
@@ -128,9 +128,9 @@ def test_metrics_json_has_every_run_and_every_metric(generated) -> None:
     rows = rows_by_run(document)
     assert sorted(rows) == sorted(CASES)
     for name, row in rows.items():
-        for key in report.RUN_FIELDS + report.SCALAR_METRICS + report.CYCLE_METRICS:
+        for key in metrics.RUN_FIELDS + metrics.SCALAR_METRICS + metrics.CYCLE_METRICS:
             assert key in row, (name, key)
-        for key in report.SCALAR_METRICS:
+        for key in metrics.SCALAR_METRICS:
             assert row[key] is not None, (name, key)
         assert row["cycles"] == 1
         assert row["contact_windows"] == 1
@@ -181,7 +181,7 @@ def test_the_bags_hold_what_the_graph_published(recorded) -> None:
 def test_report_md_states_the_l2_window_and_checks_the_claims(generated) -> None:
     out, _, document = generated
     text = (out / "report.md").read_text()
-    assert report.L2_WINDOW in text
+    assert metrics.L2_WINDOW in text
     assert "## The paper's claims, checked on these numbers" in text
     claims = {claim["claim"]: claim for claim in document["claims"]}
     assert sorted(claims) == ["a", "b", "c"]

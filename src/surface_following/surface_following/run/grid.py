@@ -4,7 +4,7 @@
 the mode are always axes), each case being the params file plus the ``-p`` overrides with
 the case's axis values on top. Each case runs through :func:`surface_following.run.inprocess.run`
 (the graph's loop in one process, no ROS) and becomes one metrics row computed with the
-report's own definitions (:func:`surface_following.analysis.report.signal_metrics` on the same
+report's own definitions (:func:`surface_following.analysis.metrics.signal_metrics` on the same
 servo signals a bag gives). Cases run in a process pool (``--jobs``, default every local
 core) or on a Dask distributed scheduler (``--dask ADDRESS``).
 
@@ -37,13 +37,13 @@ import numpy as np
 import yaml
 from matplotlib.figure import Figure
 
-from surface_following import __version__
-from surface_following.analysis import report
+from surface_following import __version__, analysis
 from surface_following.params import settings
 from surface_following.params.parameters import ParameterError, ParameterSpec
 from surface_following.run import inprocess
 from surface_following.sim import description
 from surface_following_core.trajectory import CdabcTrajectory
+from surface_following_core.units import NS_PER_S
 
 GRID_DIR = "grid"
 CASE_PREFIX = "case_"
@@ -71,7 +71,7 @@ METRIC_COLUMNS = (
     "note",
     "error",
 )
-# grid column <- report.signal_metrics key
+# grid column <- analysis.signal_metrics key
 FROM_REPORT = {
     "contact_windows": "contact_windows",
     "contact_losses": "bounces",
@@ -253,8 +253,8 @@ def wall_normal(values: Mapping[str, Any]) -> np.ndarray:
 
 def servo_signals_from_log(
     log: inprocess.RunLog, values: Mapping[str, Any]
-) -> report.ServoSignals:
-    """The report's :class:`~surface_following.analysis.report.ServoSignals` of an in-process run.
+) -> analysis.ServoSignals:
+    """The report's :class:`~surface_following.analysis.metrics.ServoSignals` of an in-process run.
 
     Built from the arrays the graph would have recorded on the same stamps, with the
     ground truth derived as :func:`surface_following.bags.load_run` derives it from a bag:
@@ -264,14 +264,14 @@ def servo_signals_from_log(
     arrays = log.arrays()
     stamps = arrays["stamp_ns"].astype(np.int64)
     if stamps.size < 2:
-        raise report.ReportError(f"an in-process run of {stamps.size} servo step(s), need 2")
+        raise analysis.ReportError(f"an in-process run of {stamps.size} servo step(s), need 2")
     n = wall_normal(values)
     alpha = math.radians(float(values["wall_alpha_deg"]))
     true_d = float(values["wall_d_m"]) - float(values["zeta_mm"]) * 1e-3 / math.cos(alpha)
     true_force = -(arrays["contact_force_n"][:, :2] @ n)
-    return report.ServoSignals(
+    return analysis.ServoSignals(
         stamp_ns=stamps,
-        t_s=stamps / report.NS_PER_S,
+        t_s=stamps / NS_PER_S,
         phase=np.array(arrays["phase"], dtype=str),
         true_force_n=true_force,
         measured_force_n=-(arrays["ft_force_base_n"][:, :2] @ n),
@@ -289,7 +289,7 @@ def phases_reached(phase: Iterable[str]) -> list[str]:
 def log_metrics(log: inprocess.RunLog, values: Mapping[str, Any]) -> dict[str, Any]:
     """The metric columns of a finished in-process run (the report's definitions)."""
     signals = servo_signals_from_log(log, values)
-    metrics = report.signal_metrics(signals, float(values["desired_force_n"]))
+    metrics = analysis.signal_metrics(signals, float(values["desired_force_n"]))
     row = {column: metrics.get(key) for column, key in FROM_REPORT.items()}
     row["phases_reached"] = phases_reached(signals.phase)
     return row
@@ -554,7 +554,7 @@ def write_csv(rows: Sequence[Mapping[str, Any]], axis_names: Sequence[str], path
         writer = csv.writer(stream)
         writer.writerow(names)
         for row in rows:
-            writer.writerow([report._csv_value(row.get(name)) for name in names])
+            writer.writerow([analysis.csv_value(row.get(name)) for name in names])
     return path
 
 
@@ -567,11 +567,11 @@ def write_json(
         "axes": {axis.name: list(axis.values) for axis in axes},
         "columns": columns([axis.name for axis in axes]),
         "metric_settings": {
-            "impact_window_s": report.IMPACT_WINDOW_S,
-            "hold_s": report.HOLD_S,
-            "steady_fraction": report.STEADY_FRACTION,
-            "min_loss_s": report.MIN_LOSS_S,
-            "l2_window": report.L2_WINDOW,
+            "impact_window_s": analysis.IMPACT_WINDOW_S,
+            "hold_s": analysis.HOLD_S,
+            "steady_fraction": analysis.STEADY_FRACTION,
+            "min_loss_s": analysis.MIN_LOSS_S,
+            "l2_window": analysis.L2_WINDOW,
             "contact_losses": "the report's bounces: true contact losses after each cycle's "
             "first impact until the trajectory leaves the wall at B",
         },
@@ -739,7 +739,7 @@ def _operating_speed(values: Mapping[str, Any], zeta_mm: float) -> float | None:
 def claims_by_cell(
     rows: Sequence[Mapping[str, Any]], axis_names: Sequence[str]
 ) -> list[dict[str, Any]]:
-    """The paper's three claims (``report.check_claims``) in every cell of the map.
+    """The paper's three claims (``analysis.check_claims``) in every cell of the map.
 
     A cell is one combination of the axes other than ζ and mode; its rows (every ζ and both
     modes) are checked exactly as the report checks a sweep. Failed cases are left out (a
@@ -762,7 +762,7 @@ def claims_by_cell(
             cells.setdefault(key, []).append(named)
     table = []
     for key, point in points.items():
-        claims = report.check_claims(cells.get(key, []))
+        claims = analysis.check_claims(cells.get(key, []))
         entry: dict[str, Any] = dict(point)
         for claim in claims:
             entry[f"claim_{claim.key}"] = claim.verdict
@@ -782,7 +782,7 @@ def write_claims(
         writer = csv.writer(stream)
         writer.writerow(names)
         for entry in table:
-            writer.writerow([report._csv_value(entry.get(name)) for name in names])
+            writer.writerow([analysis.csv_value(entry.get(name)) for name in names])
     return path
 
 

@@ -3,7 +3,7 @@
 The paper's six runs (ζ = 0, 2.5, 5 mm × direct switch, transition control; three cycles;
 config/paper.yaml) on the in-process engine, which equals the node graph step for step
 (test/test_graph_lockstep.py), with the report's own metric definitions (``grid.run_case``
-→ ``report.signal_metrics``). The pinned values are what `./sf experiment` measured on
+→ ``analysis.signal_metrics``). The pinned values are what `./sf experiment` measured on
 2026-12-17 at commit 912b470 (docs/results.md); the verdicts of the paper's claims at the
 default follow from them. If a deliberate change moves them, re-measure and re-pin here
 and in docs/results.md together.
@@ -15,7 +15,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import pytest
 
-from surface_following.analysis import report
+from surface_following import analysis
 from surface_following.run import grid, inprocess
 
 # (ζ [mm], mode): contact losses per cycle, L2 [N·s½], peak impact force [N], phases
@@ -75,7 +75,7 @@ def test_paper_claims_at_the_default_are_decided_as_pinned(rows) -> None:
         }
         for (z, m), row in rows.items()
     ]
-    verdicts = {claim.key: claim.verdict for claim in report.check_claims(metrics)}
+    verdicts = {claim.key: claim.verdict for claim in analysis.check_claims(metrics)}
     # a: transition rebounds 2-4 times per cycle, the direct switch once: not reproduced;
     # b: transition's L2 is larger at both ζ; c: at ζ = 0 the modes are identical
     assert verdicts == {"a": "no", "b": "no", "c": "yes"}

@@ -17,7 +17,7 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from surface_following.analysis import report
+from surface_following import analysis
 from surface_following.bags import PARAMS_KEY, TOPIC_TYPES, load_run
 from surface_following.params.parameters import ParameterError
 from surface_following.run import experiment, grid, inprocess
@@ -279,7 +279,7 @@ def test_a_grid_row_equals_the_report_row_of_the_same_arrays(tmp_path) -> None:
     log = inprocess.run(values)
     row = grid.log_metrics(log, values)
     bag = write_log_bag(log, values, tmp_path / "bag")
-    expected = report.run_metrics(load_run(bag, accept_truncated=True))
+    expected = analysis.run_metrics(load_run(bag, accept_truncated=True))
     assert expected["contact_windows"] == 1
     for column, key in grid.FROM_REPORT.items():
         assert row[column] == expected.get(key), column

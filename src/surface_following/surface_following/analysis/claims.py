@@ -1,0 +1,154 @@
+"""The paper's claims (a), (b), (c) of Section 4.2, checked on the report's metric rows.
+
+The thresholds are the paper's statements; the verdict of a claim is yes, no or not
+applicable (a case it needs has no run, or no contact window), never tuned per case.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from surface_following.analysis.metrics import same_zeta
+
+# The paper's claims (Section 4.2).
+CLAIM_ZETAS_MM = (2.5, 5.0)
+MAX_REBOUNDS_TRANSITION = 1
+MIN_LOSSES_DIRECT = 3
+DIRECT_LOSSES_ZETA_MM = 5.0
+MIN_L2_REDUCTION = 0.30
+ZERO_ZETA_TOLERANCE = 0.20
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One of the paper's claims checked on the runs: verdict yes / no / not applicable."""
+
+    key: str
+    statement: str
+    verdict: str
+    details: tuple[str, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "claim": self.key,
+            "statement": self.statement,
+            "reproduced": self.verdict,
+            "details": list(self.details),
+        }
+
+
+@dataclass
+class _Check:
+    details: list[str] = field(default_factory=list)
+    results: list[bool] = field(default_factory=list)
+    missing: bool = False
+
+    def verdict(self) -> str:
+        if not all(self.results):
+            return "no"
+        return "not applicable" if self.missing or not self.results else "yes"
+
+
+def _find(
+    rows: Sequence[dict], zeta_mm: float, mode: str, check: _Check, need: str
+) -> dict | None:
+    matches = [r for r in rows if same_zeta(r["zeta_mm"], zeta_mm) and r["mode"] == mode]
+    what = f"ζ = {zeta_mm:g} mm, {mode}"
+    if not matches:
+        check.details.append(f"{what}: no run")
+    elif len(matches) > 1:
+        names = ", ".join(r["run"] for r in matches)
+        check.details.append(f"{what}: {len(matches)} runs ({names}), ambiguous")
+    elif matches[0].get(need) is None:
+        check.details.append(f"{what} ({matches[0]['run']}): no contact window, not evaluable")
+    else:
+        return matches[0]
+    check.missing = True
+    return None
+
+
+def check_claims(rows: Sequence[dict], single_run: bool = False) -> list[Claim]:
+    """The paper's three claims on the metric rows (never adjusted: the numbers decide)."""
+    statements = {
+        "a": (
+            "With transition control the robot settles after the first bounce (at most "
+            f"{MAX_REBOUNDS_TRANSITION} rebound per cycle) at ζ = 2.5 and 5 mm; the direct "
+            f"switch bounces repeatedly (at least {MIN_LOSSES_DIRECT} contact losses in every "
+            f"cycle) at ζ = {DIRECT_LOSSES_ZETA_MM:g} mm."
+        ),
+        "b": (
+            "At ζ = 2.5 and 5 mm the transition L2 force error is at least "
+            f"{MIN_L2_REDUCTION:.0%} below the direct one."
+        ),
+        "c": (
+            "At ζ = 0 the two modes' L2 force errors are within "
+            f"±{ZERO_ZETA_TOLERANCE:.0%} of each other (|L2_transition / L2_direct − 1|)."
+        ),
+    }
+    if single_run:
+        return [
+            Claim(key, text, "not applicable", ("the report covers a single run",))
+            for key, text in statements.items()
+        ]
+    a, b, c = _Check(), _Check(), _Check()
+    for zeta in CLAIM_ZETAS_MM:
+        row = _find(rows, zeta, "transition", a, "bounces_by_cycle")
+        if row is not None:
+            worst = row["max_bounces_per_cycle"]
+            ok = worst <= MAX_REBOUNDS_TRANSITION
+            a.results.append(ok)
+            a.details.append(
+                f"ζ = {zeta:g} mm, transition ({row['run']}): rebounds per cycle "
+                f"{row['bounces_by_cycle']}, worst {worst} "
+                f"{'≤' if ok else '>'} {MAX_REBOUNDS_TRANSITION}: {'yes' if ok else 'no'}"
+            )
+    row = _find(rows, DIRECT_LOSSES_ZETA_MM, "direct", a, "bounces_by_cycle")
+    if row is not None:
+        fewest = min(row["bounces_by_cycle"])
+        ok = fewest >= MIN_LOSSES_DIRECT
+        a.results.append(ok)
+        a.details.append(
+            f"ζ = {DIRECT_LOSSES_ZETA_MM:g} mm, direct ({row['run']}): contact losses per cycle "
+            f"{row['bounces_by_cycle']}, fewest {fewest} {'≥' if ok else '<'} "
+            f"{MIN_LOSSES_DIRECT}: {'yes' if ok else 'no'}"
+        )
+    key = "l2_force_error_n_sqrt_s"
+    for zeta in CLAIM_ZETAS_MM:
+        direct = _find(rows, zeta, "direct", b, key)
+        transition = _find(rows, zeta, "transition", b, key)
+        if direct is None or transition is None:
+            continue
+        if direct[key] <= 0.0:
+            b.missing = True
+            b.details.append(f"ζ = {zeta:g} mm: direct L2 is 0, no reduction to evaluate")
+            continue
+        reduction = 1.0 - transition[key] / direct[key]
+        ok = reduction >= MIN_L2_REDUCTION
+        b.results.append(ok)
+        b.details.append(
+            f"ζ = {zeta:g} mm: L2 direct {direct[key]:.3f}, transition {transition[key]:.3f} "
+            f"N·s½ → {reduction:+.1%} reduction ({'≥' if ok else '<'} {MIN_L2_REDUCTION:.0%}): "
+            f"{'yes' if ok else 'no'}"
+        )
+    direct = _find(rows, 0.0, "direct", c, key)
+    transition = _find(rows, 0.0, "transition", c, key)
+    if direct is not None and transition is not None:
+        if direct[key] <= 0.0:
+            c.missing = True
+            c.details.append("ζ = 0: direct L2 is 0, no ratio to evaluate")
+        else:
+            deviation = transition[key] / direct[key] - 1.0
+            ok = abs(deviation) <= ZERO_ZETA_TOLERANCE
+            c.results.append(ok)
+            c.details.append(
+                f"ζ = 0: L2 direct {direct[key]:.3f}, transition {transition[key]:.3f} N·s½ → "
+                f"transition/direct − 1 = {deviation:+.1%} "
+                f"({'within' if ok else 'outside'} ±{ZERO_ZETA_TOLERANCE:.0%}): "
+                f"{'yes' if ok else 'no'}"
+            )
+    return [
+        Claim(k, statements[k], check.verdict(), tuple(check.details))
+        for k, check in (("a", a), ("b", b), ("c", c))
+    ]
