@@ -9,6 +9,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <test_depend>python3-pybullet</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-mypy</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

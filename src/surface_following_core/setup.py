@@ -6,6 +6,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["py.typed"]},  # PEP 561: the annotations are checked
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),
@@ -16,5 +17,5 @@ setup(
     maintainer_email="maintainers@surface-following.dev",
     description="ROS-free core of the surface-following contact-transition controller.",
     license="Apache-2.0",
-    extras_require={"test": ["pytest"]},
+    extras_require={"test": ["pytest", "mypy"]},
 )

@@ -13,13 +13,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.errors import ConfigError, ReachError, SingularityError
 from surface_following_core.kinematics import _as_pair
 from surface_following_core.params import ArmParams
 from surface_following_core.validation import finite_scalar, positive
 
 
-def _frozen(values: list[float] | list[list[float]]) -> np.ndarray:
+def _frozen(values: list[float] | list[list[float]]) -> FloatArray:
     array = np.array(values, dtype=float)
     array.flags.writeable = False
     return array
@@ -37,8 +38,8 @@ class Wall:
 
     d_m: float
     alpha_rad: float
-    _n: np.ndarray = field(init=False, repr=False, compare=False)
-    _t: np.ndarray = field(init=False, repr=False, compare=False)
+    _n: FloatArray = field(init=False, repr=False, compare=False)
+    _t: FloatArray = field(init=False, repr=False, compare=False)
     _nx: float = field(init=False, repr=False, compare=False)
     _ny: float = field(init=False, repr=False, compare=False)
 
@@ -57,26 +58,26 @@ class Wall:
         object.__setattr__(self, "_ny", s)
 
     @property
-    def normal(self) -> np.ndarray:
+    def normal(self) -> FloatArray:
         """Unit normal ``n`` pointing into the wall, shape (2,) (read-only)."""
         return self._n
 
     @property
-    def tangent(self) -> np.ndarray:
+    def tangent(self) -> FloatArray:
         """Unit tangent ``t = (-sin a, cos a)``, shape (2,) (read-only)."""
         return self._t
 
     @property
-    def point_m(self) -> np.ndarray:
+    def point_m(self) -> FloatArray:
         """The point ``(d, 0)`` of the wall line [m], shape (2,)."""
         return np.array([self.d_m, 0.0])
 
-    def phi(self, x: np.ndarray) -> float:
+    def phi(self, x: FloatArray) -> float:
         """Signed distance ``phi(x)`` [m] of the point ``x`` [m]: < 0 free, > 0 in the wall."""
         px, py = _as_pair("x", x)
         return self._nx * (px - self.d_m) + self._ny * py
 
-    def closest_point(self, x: np.ndarray) -> np.ndarray:
+    def closest_point(self, x: FloatArray) -> FloatArray:
         """Foot of the perpendicular from ``x`` [m] onto the wall line [m], shape (2,)."""
         dist = self.phi(x)
         return np.asarray(x, dtype=float) - dist * self._n
@@ -111,27 +112,27 @@ class ConstraintState:
         v: ``a`` [m/rad]; v_bar: ``a / |a|^2`` [rad/m]; v_bar_dot: its time derivative.
     """
 
-    x_m: np.ndarray
+    x_m: FloatArray
     phi_m: float
     phi_dot_mps: float
     normal_velocity: float
     tangential_velocity_mps: float
-    jacobian: np.ndarray
-    jacobian_dot: np.ndarray
-    a: np.ndarray
-    a_dot: np.ndarray
+    jacobian: FloatArray
+    jacobian_dot: FloatArray
+    a: FloatArray
+    a_dot: FloatArray
     a_norm: float
-    P: np.ndarray
-    Q: np.ndarray
-    P_dot: np.ndarray
-    Q_dot: np.ndarray
-    v: np.ndarray
-    v_bar: np.ndarray
-    v_bar_dot: np.ndarray
+    P: FloatArray
+    Q: FloatArray
+    P_dot: FloatArray
+    Q_dot: FloatArray
+    v: FloatArray
+    v_bar: FloatArray
+    v_bar_dot: FloatArray
 
 
 def constraint_state(
-    arm: ArmParams, wall: Wall, q: np.ndarray, qd: np.ndarray, min_norm: float = 1e-3
+    arm: ArmParams, wall: Wall, q: FloatArray, qd: FloatArray, min_norm: float = 1e-3
 ) -> ConstraintState:
     """Evaluate every constraint quantity at ``(q, qd)`` (analytic time derivatives).
 

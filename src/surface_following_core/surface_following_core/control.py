@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.constraint import ConstraintState
 from surface_following_core.dynamics import coriolis_matrix, mass_matrix, regressor
 from surface_following_core.errors import ConfigError
@@ -28,7 +29,9 @@ from surface_following_core.phase import Phase
 from surface_following_core.validation import as_vector, finite_scalar, non_negative, positive
 
 
-def _diag(name: str, values: tuple[float, ...], size: int, *, allow_zero: bool) -> tuple:
+def _diag(
+    name: str, values: tuple[float, ...], size: int, *, allow_zero: bool
+) -> tuple[float, ...]:
     vector = as_vector(name, values, size)
     check = non_negative if allow_zero else positive
     return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(vector))
@@ -99,9 +102,9 @@ class ControlGains:
 class JointReference:
     """Desired joint trajectory at one instant: ``q_d`` [rad], ``q̇_d`` [rad/s], ``q̈_d``."""
 
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
+    q: FloatArray
+    qd: FloatArray
+    qdd: FloatArray
 
 
 @dataclass(frozen=True)
@@ -115,13 +118,13 @@ class ControllerState:
         phase: the phase of the previous step (the integrals reset on a phase change).
     """
 
-    beta_hat: np.ndarray
-    position_error_integral: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    beta_hat: FloatArray
+    position_error_integral: FloatArray = field(default_factory=lambda: np.zeros(2))
     force_error_integral_ns: float = 0.0
     phase: Phase = Phase.FREE
 
     @classmethod
-    def initial(cls, beta_0: np.ndarray) -> ControllerState:
+    def initial(cls, beta_0: FloatArray) -> ControllerState:
         """Start of a run: ``β̂ = β_0`` (the initial known value of Eq. 12)."""
         return cls(beta_hat=as_vector("beta_0", beta_0, 3).copy())
 
@@ -139,23 +142,23 @@ class ControlOutput:
         state: the controller state for the next step.
     """
 
-    tau_nm: np.ndarray
-    tau_unsaturated_nm: np.ndarray
+    tau_nm: FloatArray
+    tau_unsaturated_nm: FloatArray
     saturated: bool
-    e_v: np.ndarray
-    qd_r: np.ndarray
-    qdd_r: np.ndarray
+    e_v: FloatArray
+    qd_r: FloatArray
+    qdd_r: FloatArray
     state: ControllerState
 
 
-def smoothed_sign(x: np.ndarray, boundary_layer: float) -> np.ndarray:
+def smoothed_sign(x: FloatArray, boundary_layer: float) -> FloatArray:
     """Element-wise ``sgn`` (boundary layer 0) or its saturated linear approximation."""
     if boundary_layer > 0.0:
         return np.clip(x / boundary_layer, -1.0, 1.0)
     return np.sign(x)
 
 
-def _saturate(tau: np.ndarray, limits: tuple[float, float]) -> tuple[np.ndarray, bool]:
+def _saturate(tau: FloatArray, limits: tuple[float, float]) -> tuple[FloatArray, bool]:
     limited = np.clip(tau, (-limits[0], -limits[1]), limits)
     return limited, bool(np.any(limited != tau))
 
@@ -170,13 +173,13 @@ class BrakeTorque:
         saturated: True if a joint's ``|−D q̇|`` exceeds its limit.
     """
 
-    tau_nm: np.ndarray
-    tau_unsaturated_nm: np.ndarray
+    tau_nm: FloatArray
+    tau_unsaturated_nm: FloatArray
     saturated: bool
 
 
 def brake_torque(
-    qd_radps: np.ndarray, damping_nms_per_rad: Sequence[float], limits_nm: Sequence[float]
+    qd_radps: FloatArray, damping_nms_per_rad: Sequence[float], limits_nm: Sequence[float]
 ) -> BrakeTorque:
     """The brake law ``τ = sat(−D q̇)``: damping only, no reference, no model, no force.
 
@@ -194,8 +197,8 @@ def brake_torque(
 
 
 def _free_reference(
-    gains: ControlGains, q: np.ndarray, qd: np.ndarray, ref: JointReference, integral: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    gains: ControlGains, q: FloatArray, qd: FloatArray, ref: JointReference, integral: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """``q̇_r = q̇_d − Λ_p e − Λ_i ∫e``, ``q̈_r = q̈_d − Λ_p ė − Λ_i e`` (Section 3.1)."""
     lp = np.asarray(gains.lambda_p_per_s)
     li = np.asarray(gains.lambda_i_per_s2)
@@ -207,8 +210,8 @@ def _free_reference(
 def adaptive_torque(
     gains: ControlGains,
     state: ControllerState,
-    q: np.ndarray,
-    qd: np.ndarray,
+    q: FloatArray,
+    qd: FloatArray,
     ref: JointReference,
     dt_s: float,
     constraint: ConstraintState | None = None,
@@ -240,8 +243,8 @@ def adaptive_torque(
 def motion_force_torque(
     gains: ControlGains,
     state: ControllerState,
-    q: np.ndarray,
-    qd: np.ndarray,
+    q: FloatArray,
+    qd: FloatArray,
     ref: JointReference,
     constraint: ConstraintState,
     f_n: float,
@@ -289,8 +292,8 @@ def control_step(
     phase: Phase,
     gains: ControlGains,
     state: ControllerState,
-    q: np.ndarray,
-    qd: np.ndarray,
+    q: FloatArray,
+    qd: FloatArray,
     ref: JointReference,
     dt_s: float,
     constraint: ConstraintState | None = None,
@@ -325,7 +328,11 @@ def control_step(
 
 
 def lyapunov(
-    beta_true: np.ndarray, q: np.ndarray, e_v: np.ndarray, beta_hat: np.ndarray, gamma: tuple
+    beta_true: FloatArray,
+    q: FloatArray,
+    e_v: FloatArray,
+    beta_hat: FloatArray,
+    gamma: tuple[float, ...],
 ) -> float:
     """``V = ½ e_vᵀ M(q) e_v + ½ β̃ᵀ Γ β̃`` of Eq. (17) (``M`` with the true ``β``) [J]."""
     beta_tilde = np.asarray(beta_hat) - np.asarray(beta_true)
@@ -334,7 +341,7 @@ def lyapunov(
 
 
 def lyapunov_rate_bound(
-    gains: ControlGains, e_v: np.ndarray, constraint: ConstraintState | None = None
+    gains: ControlGains, e_v: FloatArray, constraint: ConstraintState | None = None
 ) -> float:
     """Right side of Eq. (19): ``−σ_v |e_v|² − λ_tn |P_φ e_v|₁`` [W].
 
@@ -349,7 +356,7 @@ def lyapunov_rate_bound(
 
 
 def lyapunov_rate(
-    gains: ControlGains, e_v: np.ndarray, constraint: ConstraintState | None = None
+    gains: ControlGains, e_v: FloatArray, constraint: ConstraintState | None = None
 ) -> float:
     """Exact ``V̇`` of Eq. (18) along the closed loop (16) without contact force [W]."""
     rate = -float(e_v @ (np.asarray(gains.f_v_nms_per_rad) * e_v))

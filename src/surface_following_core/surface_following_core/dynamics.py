@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.errors import NonFiniteError, ShapeError, SingularityError
 from surface_following_core.kinematics import _as_pair
 from surface_following_core.validation import positive
@@ -36,7 +37,7 @@ def _as_beta(beta: object) -> tuple[float, float, float]:
     return p1, p2, p3
 
 
-def mass_matrix(beta: np.ndarray, q: np.ndarray) -> np.ndarray:
+def mass_matrix(beta: FloatArray, q: FloatArray) -> FloatArray:
     """Mass matrix ``M(q)`` [kg m^2], shape (2, 2)."""
     p1, p2, p3 = _as_beta(beta)
     _, q2 = _as_pair("q", q)
@@ -45,7 +46,7 @@ def mass_matrix(beta: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.array([[p1 + 2.0 * c, m12], [m12, p2]])
 
 
-def mass_matrix_dot(beta: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+def mass_matrix_dot(beta: FloatArray, q: FloatArray, qd: FloatArray) -> FloatArray:
     """Time derivative ``dM/dt`` along ``qd`` [kg m^2/s], shape (2, 2)."""
     _, _, p3 = _as_beta(beta)
     _, q2 = _as_pair("q", q)
@@ -54,7 +55,7 @@ def mass_matrix_dot(beta: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarr
     return np.array([[2.0 * h, h], [h, 0.0]])
 
 
-def coriolis_matrix(beta: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+def coriolis_matrix(beta: FloatArray, q: FloatArray, qd: FloatArray) -> FloatArray:
     """Coriolis/centripetal matrix ``C(q, qd)`` [kg m^2/s], shape (2, 2)."""
     _, _, p3 = _as_beta(beta)
     _, q2 = _as_pair("q", q)
@@ -63,7 +64,7 @@ def coriolis_matrix(beta: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarr
     return np.array([[-h * qd2, -h * (qd1 + qd2)], [h * qd1, 0.0]])
 
 
-def regressor(q: np.ndarray, qd: np.ndarray, qd_r: np.ndarray, qdd_r: np.ndarray) -> np.ndarray:
+def regressor(q: FloatArray, qd: FloatArray, qd_r: FloatArray, qdd_r: FloatArray) -> FloatArray:
     """Slotine-Li regressor ``Y`` [rad/s^2], shape (2, 3): ``Y beta = M qdd_r + C(q, qd) qd_r``.
 
     With ``qd_r = qd`` and ``qdd_r = qdd`` it is the regressor printed in Section 4.1.
@@ -83,8 +84,8 @@ def regressor(q: np.ndarray, qd: np.ndarray, qd_r: np.ndarray, qdd_r: np.ndarray
 
 
 def inverse_dynamics(
-    beta: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
-) -> np.ndarray:
+    beta: FloatArray, q: FloatArray, qd: FloatArray, qdd: FloatArray
+) -> FloatArray:
     """Joint torques ``tau = M qdd + C qd`` [N m], shape (2,)."""
     p1, p2, p3 = _as_beta(beta)
     _, q2 = _as_pair("q", q)
@@ -120,8 +121,8 @@ def _accel(
 
 
 def forward_dynamics(
-    beta: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray
-) -> np.ndarray:
+    beta: FloatArray, q: FloatArray, qd: FloatArray, tau: FloatArray
+) -> FloatArray:
     """Joint accelerations ``qdd = M^-1 (tau - C qd)`` [rad/s^2], shape (2,).
 
     Raises:
@@ -135,8 +136,8 @@ def forward_dynamics(
 
 
 def rk4_step(
-    beta: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
+    beta: FloatArray, q: FloatArray, qd: FloatArray, tau: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
     """One classical Runge-Kutta step of the free (contact-less) dynamics.
 
     ``tau`` [N m] is held constant over the step of ``dt`` [s]. Returns ``(q, qd)`` at

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.errors import ConfigError, NonFiniteError, ShapeError
 from surface_following_core.validation import as_vector, positive
 
@@ -77,7 +78,7 @@ def butterworth2_coefficients(sample_rate_hz: float, cutoff_hz: float) -> Biquad
     )
 
 
-def frequency_response(coefficients: BiquadCoefficients, freqs_hz: object) -> np.ndarray:
+def frequency_response(coefficients: BiquadCoefficients, freqs_hz: object) -> FloatArray:
     """Complex response ``H(e^{jω})`` of a biquad at the frequencies ``freqs_hz`` [Hz].
 
     Args:
@@ -143,7 +144,7 @@ class LowPass2:
         self._s1 = [(1.0 - c.b0) * v for v in values]
         self._s2 = [(c.b2 - c.a2) * v for v in values]
 
-    def step(self, x: object) -> np.ndarray:
+    def step(self, x: object) -> FloatArray:
         """Filter one sample ``x`` of shape ``(channels,)``; return the output ``(channels,)``.
 
         Raises:

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.errors import ConfigError, NonFiniteError, ShapeError
 from surface_following_core.ft_filters import LowPass2, butterworth2_coefficients
 from surface_following_core.validation import (
@@ -153,8 +154,8 @@ class FtSample:
         tared: False while the tare is still collecting samples (both wrenches are zero).
     """
 
-    wrench_in_base: np.ndarray
-    wrench_in_sensor_compensated: np.ndarray
+    wrench_in_base: FloatArray
+    wrench_in_sensor_compensated: FloatArray
     tared: bool
 
 
@@ -163,7 +164,7 @@ def tool_weight_wrench_in_sensor(
     tool_com_in_sensor_m: object,
     rotation_base_sensor: object,
     gravity_mps2: float = 9.81,
-) -> np.ndarray:
+) -> FloatArray:
     """Wrench (6,) [N, N·m] that the tool's weight puts on the sensor, in the sensor frame.
 
     ``F = Rᵀ (0, 0, −m g)``, ``M = c × F`` (about the sensor origin), with
@@ -228,7 +229,7 @@ class FtPipeline:
         return self._bias is not None
 
     @property
-    def bias(self) -> np.ndarray | None:
+    def bias(self) -> FloatArray | None:
         """Estimated electrical bias (6,) [N, N·m] at ``T_ref``; None before the tare ends."""
         return None if self._bias is None else np.array(self._bias)
 
@@ -288,14 +289,14 @@ class FtPipeline:
         w[4] -= cz * fx - cx * fz
         w[5] -= cx * fy - cy * fx
 
-        bias = self._bias
-        if bias is None:
+        bias, t_ref = self._bias, self._t_ref
+        if bias is None or t_ref is None:  # the tare sets T_ref at the latest with the bias
             self._accumulate_tare(w, temperature)
             return FtSample(
                 wrench_in_base=np.zeros(6), wrench_in_sensor_compensated=np.zeros(6), tared=False
             )
 
-        dt = temperature - self._t_ref
+        dt = temperature - t_ref
         k = self._k
         for i in range(6):
             w[i] -= bias[i] + k[i] * dt

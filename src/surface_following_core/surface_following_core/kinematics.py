@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.errors import ConfigError, NonFiniteError, ReachError, ShapeError
 from surface_following_core.params import ArmParams
 
@@ -40,7 +41,7 @@ def _as_pair(name: str, value: object) -> tuple[float, float]:
     return a, b
 
 
-def forward(arm: ArmParams, q: np.ndarray) -> np.ndarray:
+def forward(arm: ArmParams, q: FloatArray) -> FloatArray:
     """Tip-sphere centre ``x(q)`` [m], shape (2,)."""
     q1, q2 = _as_pair("q", q)
     l1 = arm.link1_length_m
@@ -51,7 +52,7 @@ def forward(arm: ArmParams, q: np.ndarray) -> np.ndarray:
     )
 
 
-def jacobian(arm: ArmParams, q: np.ndarray) -> np.ndarray:
+def jacobian(arm: ArmParams, q: FloatArray) -> FloatArray:
     """Jacobian ``J = dx/dq`` [m/rad], shape (2, 2)."""
     q1, q2 = _as_pair("q", q)
     l1 = arm.link1_length_m
@@ -63,7 +64,7 @@ def jacobian(arm: ArmParams, q: np.ndarray) -> np.ndarray:
     return np.array([[-l1 * s1 - s12, -s12], [l1 * c1 + c12, c12]])
 
 
-def jacobian_dot(arm: ArmParams, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+def jacobian_dot(arm: ArmParams, q: FloatArray, qd: FloatArray) -> FloatArray:
     """Time derivative ``dJ/dt`` along ``qd`` [m/(rad s)], shape (2, 2)."""
     q1, q2 = _as_pair("q", q)
     qd1, qd2 = _as_pair("qd", qd)
@@ -77,7 +78,7 @@ def jacobian_dot(arm: ArmParams, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     return np.array([[-c1 - c12, -c12], [-s1 - s12, -s12]])
 
 
-def inverse(arm: ArmParams, x: np.ndarray, elbow: str = "right") -> np.ndarray:
+def inverse(arm: ArmParams, x: FloatArray, elbow: str = "right") -> FloatArray:
     """Joint angles [rad], shape (2,), that put the tip-sphere centre at ``x`` [m].
 
     ``elbow="right"`` returns ``q2 >= 0``, ``elbow="left"`` returns ``q2 <= 0`` (see the
@@ -109,7 +110,7 @@ def inverse(arm: ArmParams, x: np.ndarray, elbow: str = "right") -> np.ndarray:
     return np.array([q1, q2])
 
 
-def sensor_rotation(q: np.ndarray) -> np.ndarray:
+def sensor_rotation(q: FloatArray) -> FloatArray:
     """Orientation ``R_base_sensor`` of the F/T sensor, shape (3, 3).
 
     The sensor frame (``ft_sensor_link``) is fixed to link 2 with its x axis along the link,
@@ -122,7 +123,7 @@ def sensor_rotation(q: np.ndarray) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def singularity_distance(arm: ArmParams, q: np.ndarray) -> float:
+def singularity_distance(arm: ArmParams, q: FloatArray) -> float:
     """``|sin q2|``: 0 at the stretched (q2 = 0) and folded (q2 = pi) singularities.
 
     ``det J = l1 l2 sin q2``, so this is ``|det J| / (l1 l2)``; ``arm`` is taken for symmetry

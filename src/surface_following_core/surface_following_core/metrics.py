@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surface_following_core.arrays import BoolArray, FloatArray
 from surface_following_core.errors import ConfigError, NonFiniteError, ShapeError
 from surface_following_core.phase import Phase
 from surface_following_core.validation import as_vector, finite_scalar, in_range, non_negative
@@ -28,7 +29,7 @@ from surface_following_core.validation import as_vector, finite_scalar, in_range
 _UNIT_NORMAL_TOL = 1e-9
 
 
-def _time(t_s: object) -> np.ndarray:
+def _time(t_s: object) -> FloatArray:
     t = np.asarray(t_s, dtype=float)
     if t.ndim != 1 or t.size < 2:
         raise ShapeError(f"t_s must have shape (N,) with N >= 2, got {t.shape}")
@@ -46,7 +47,7 @@ def _time(t_s: object) -> np.ndarray:
     return t
 
 
-def _samples(name: str, values: object, n: int) -> np.ndarray:
+def _samples(name: str, values: object, n: int) -> FloatArray:
     array = np.asarray(values, dtype=float)
     if array.shape != (n,):
         raise ShapeError(f"{name} must have shape ({n},) like t_s, got {array.shape}")
@@ -57,7 +58,7 @@ def _samples(name: str, values: object, n: int) -> np.ndarray:
     return array
 
 
-def _flags(name: str, values: object, n: int) -> np.ndarray:
+def _flags(name: str, values: object, n: int) -> BoolArray:
     array = np.asarray(values)
     if array.shape != (n,):
         raise ShapeError(f"{name} must have shape ({n},) like t_s, got {array.shape}")
@@ -66,13 +67,14 @@ def _flags(name: str, values: object, n: int) -> np.ndarray:
     return array
 
 
-def _desired(f_nd: object, n: int) -> np.ndarray | float:
-    if np.ndim(f_nd) == 0:
-        return finite_scalar("f_nd", f_nd)  # type: ignore[arg-type]
-    return _samples("f_nd", f_nd, n)
+def _desired(f_nd: object, n: int) -> FloatArray | float:
+    array = np.asarray(f_nd, dtype=float)
+    if array.ndim == 0:
+        return finite_scalar("f_nd", float(array))
+    return _samples("f_nd", array, n)
 
 
-def as_windows(windows: object) -> np.ndarray:
+def as_windows(windows: object) -> FloatArray:
     """Return ``windows`` as a (K, 2) float array of sorted, non-overlapping [start, end], s.
 
     An empty sequence gives shape (0, 2).
@@ -100,7 +102,7 @@ def as_windows(windows: object) -> np.ndarray:
     return array
 
 
-def _windows_in(t: np.ndarray, windows: object) -> np.ndarray:
+def _windows_in(t: FloatArray, windows: object) -> FloatArray:
     w = as_windows(windows)
     if w.shape[0] == 0:
         raise ConfigError("windows is empty: the run has no contact window to evaluate")
@@ -113,7 +115,7 @@ def _windows_in(t: np.ndarray, windows: object) -> np.ndarray:
     return w
 
 
-def windows_from_mask(t_s: object, mask: object) -> np.ndarray:
+def windows_from_mask(t_s: object, mask: object) -> FloatArray:
     """Windows (K, 2), s, covering each run of True samples of ``mask`` (N,) bool.
 
     A run of samples ``i0..i1`` gives ``[t[i0], t[i1 + 1]]``: it lasts until the first
@@ -128,7 +130,7 @@ def windows_from_mask(t_s: object, mask: object) -> np.ndarray:
     return np.column_stack((t[starts], t[stops])) if starts.size else np.empty((0, 2))
 
 
-def windows_from_phases(t_s: object, phases: Sequence[Phase | str]) -> np.ndarray:
+def windows_from_phases(t_s: object, phases: Sequence[Phase | str]) -> FloatArray:
     """Contact windows (K, 2), s: from each first impact until leaving the wall at B.
 
     ``phases`` (N,) holds :class:`Phase` values or their strings; a window covers each run
@@ -146,7 +148,7 @@ def windows_from_phases(t_s: object, phases: Sequence[Phase | str]) -> np.ndarra
     return windows_from_mask(t, engaged)
 
 
-def windows_from_intervals(starts_s: object, ends_s: object) -> np.ndarray:
+def windows_from_intervals(starts_s: object, ends_s: object) -> FloatArray:
     """Windows (K, 2), s, from given start times (K,) and end times (K,)."""
     starts = np.asarray(starts_s, dtype=float)
     ends = np.asarray(ends_s, dtype=float)
@@ -158,7 +160,7 @@ def windows_from_intervals(starts_s: object, ends_s: object) -> np.ndarray:
     return as_windows(np.column_stack((starts, ends)))
 
 
-def _integral(t: np.ndarray, y: np.ndarray, start: float, end: float) -> float:
+def _integral(t: FloatArray, y: FloatArray, start: float, end: float) -> float:
     """Trapezoid integral of samples ``y`` over [start, end] (ends interpolated)."""
     i0 = int(np.searchsorted(t, start, side="right"))
     i1 = int(np.searchsorted(t, end, side="left"))
@@ -169,7 +171,7 @@ def _integral(t: np.ndarray, y: np.ndarray, start: float, end: float) -> float:
 
 def l2_force_error_by_window(
     t_s: object, f_n: object, f_nd: object, windows: object
-) -> np.ndarray:
+) -> FloatArray:
     """``sqrt(integral of (f_n - f_nd)^2 dt)`` over each window, N*s^0.5, shape (K,).
 
     Args:
@@ -182,7 +184,8 @@ def l2_force_error_by_window(
     error = _samples("f_n", f_n, t.size) - _desired(f_nd, t.size)
     squared = error * error
     w = _windows_in(t, windows)
-    return np.sqrt(np.array([_integral(t, squared, a, b) for a, b in w]))
+    per_window: FloatArray = np.sqrt([_integral(t, squared, a, b) for a, b in w])
+    return per_window
 
 
 def l2_force_error(t_s: object, f_n: object, f_nd: object, windows: object) -> float:
@@ -197,7 +200,7 @@ def l2_force_error(t_s: object, f_n: object, f_nd: object, windows: object) -> f
 
 def bounces_by_window(
     t_s: object, in_contact: object, windows: object, min_loss_s: float = 0.0
-) -> np.ndarray:
+) -> FloatArray:
     """Number of contact losses in each window, shape (K,) int.
 
     A loss is a sample ``i`` with ``in_contact[i - 1]`` True and ``in_contact[i]`` False
@@ -320,7 +323,7 @@ def steady_force_error(
 
 def normal_position_error(
     tip_xy_m: object, wall_normal: object, wall_offset_m: float
-) -> np.ndarray:
+) -> FloatArray:
     """Signed normal position of the tip from the wall ``{x : n^T x = c}``, m, shape (N,).
 
     ``n^T x - c`` is > 0 past the wall (paper Fig. 4). For the wall of docs/conventions.md

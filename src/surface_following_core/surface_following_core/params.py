@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.errors import ConfigError
 from surface_following_core.validation import finite_scalar, positive
 
@@ -101,6 +102,6 @@ class ArmParams:
         p3 = link2.mass_kg * l1 * link2.com_m
         return cls(link1_length_m=l1, link2_length_m=l2, beta=(p1, p2, p3))
 
-    def beta_array(self) -> np.ndarray:
+    def beta_array(self) -> FloatArray:
         """Return a fresh copy of ``beta`` as an array of shape (3,)."""
         return np.array(self.beta, dtype=float)

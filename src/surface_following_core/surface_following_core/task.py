@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.constraint import Wall, constraint_state
 from surface_following_core.control import (
     ControlGains,
@@ -31,7 +32,7 @@ from surface_following_core.control import (
     brake_torque,
     control_step,
 )
-from surface_following_core.errors import ReachError, SingularityError
+from surface_following_core.errors import ReachError, SingularityError, SurfaceFollowingError
 from surface_following_core.ft_pipeline import normal_force
 from surface_following_core.kinematics import forward, jacobian
 from surface_following_core.params import ArmParams
@@ -44,7 +45,12 @@ from surface_following_core.phase import (
     next_phase,
     safe_stop,
 )
-from surface_following_core.trajectory import APPROACH_SEGMENTS, CdabcTrajectory, TrajectoryConfig
+from surface_following_core.trajectory import (
+    APPROACH_SEGMENTS,
+    CdabcTrajectory,
+    TrajectoryConfig,
+    TrajectorySample,
+)
 from surface_following_core.units import NS_PER_S
 
 
@@ -140,7 +146,7 @@ class Supervisor:
         return self._state.phase
 
     def step(
-        self, stamp_ns: int, q: np.ndarray, qd: np.ndarray, force_in_base: np.ndarray
+        self, stamp_ns: int, q: FloatArray, qd: FloatArray, force_in_base: FloatArray
     ) -> SupervisorOutput:
         """Observe step ``stamp_ns``: joint state [rad, rad/s] and force (3,) in base [N]."""
         geometry = self.geometry
@@ -168,6 +174,8 @@ class Supervisor:
         changed = decision.changed or decision.noted
         if decision.first_impact:
             onset = decision.state.cycle_impact_stamp_ns
+            if onset is None:  # next_phase sets the onset whenever it reports a first impact
+                raise SurfaceFollowingError(f"step {stamp_ns}: a first impact without its onset")
             phi = self._phi_nominal.get(onset, self._phi_nominal[stamp_ns])
             try:
                 geometry.learn_impact(
@@ -230,15 +238,15 @@ class ServoOutput:
         fault: why the controller only brakes for good (None while it controls).
     """
 
-    tau_nm: np.ndarray
-    tau_unsaturated_nm: np.ndarray
+    tau_nm: FloatArray
+    tau_unsaturated_nm: FloatArray
     saturated: bool
-    q_d: np.ndarray
-    qd_d: np.ndarray
-    x_d: np.ndarray
-    e: np.ndarray
-    e_v: np.ndarray
-    beta_hat: np.ndarray
+    q_d: FloatArray
+    qd_d: FloatArray
+    x_d: FloatArray
+    e: FloatArray
+    e_v: FloatArray
+    beta_hat: FloatArray
     normal_position_error_m: float
     normal_force_n: float
     fault: str | None = None
@@ -253,7 +261,7 @@ class ServoController:
         nominal_wall: Wall,
         trajectory_config: TrajectoryConfig,
         gains: ControlGains,
-        beta_0: np.ndarray,
+        beta_0: FloatArray,
         servo_period_s: float,
     ) -> None:
         self.geometry = TaskGeometry(arm, nominal_wall, trajectory_config)
@@ -269,10 +277,10 @@ class ServoController:
     def step(
         self,
         stamp_ns: int,
-        q: np.ndarray,
-        qd: np.ndarray,
+        q: FloatArray,
+        qd: FloatArray,
         phase: Phase,
-        force_in_base: np.ndarray,
+        force_in_base: FloatArray,
         impact_stamp_ns: int | None = None,
         wall_shift_m: float = 0.0,
     ) -> ServoOutput:
@@ -316,9 +324,9 @@ class ServoController:
     def fault(
         self,
         stamp_ns: int,
-        q: np.ndarray,
-        qd: np.ndarray,
-        force_in_base: np.ndarray,
+        q: FloatArray,
+        qd: FloatArray,
+        force_in_base: FloatArray,
         reason: str,
     ) -> ServoOutput:
         """Latch a fault (``reason``): this step and every later one only brake."""
@@ -327,12 +335,12 @@ class ServoController:
         sample = self.geometry.trajectory.sample(stamp_ns / NS_PER_S)
         return self._brake(sample, q, qd, force_in_base)
 
-    def _normal_error(self, q: np.ndarray, x_d: np.ndarray) -> float:
+    def _normal_error(self, q: FloatArray, x_d: FloatArray) -> float:
         geometry = self.geometry
         return float(geometry.wall.normal @ (forward(geometry.arm, q) - x_d))
 
     def _brake(
-        self, sample, q: np.ndarray, qd: np.ndarray, force_in_base: np.ndarray
+        self, sample: TrajectorySample, q: FloatArray, qd: FloatArray, force_in_base: FloatArray
     ) -> ServoOutput:
         """A motor brake: joint damping F_v only, no trajectory, no force, no adaptation."""
         brake = brake_torque(qd, self._gains.f_v_nms_per_rad, self._gains.torque_limit_nm)

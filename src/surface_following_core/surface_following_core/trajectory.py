@@ -50,6 +50,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from surface_following_core import kinematics
+from surface_following_core.arrays import FloatArray
 from surface_following_core.constraint import Wall
 from surface_following_core.errors import (
     ConfigError,
@@ -188,12 +189,12 @@ class TrajectorySample:
     """
 
     t_s: float
-    x: np.ndarray
-    xd: np.ndarray
-    xdd: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
+    x: FloatArray
+    xd: FloatArray
+    xdd: FloatArray
+    q: FloatArray
+    qd: FloatArray
+    qdd: FloatArray
     segment: str
     cycle: int
     on_wall: bool
@@ -609,11 +610,11 @@ class CdabcTrajectory:
 def _joint_state(
     arm: ArmParams,
     elbow: str,
-    x: np.ndarray,
+    x: FloatArray,
     xd: tuple[float, float],
     xdd: tuple[float, float],
     q1_ref: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``q = inverse(x)``, ``qd = J^-1 xd``, ``qdd = J^-1 (xdd - Jdot qd)``.
 
     ``q1`` is moved by 2 pi when that brings it within pi of ``q1_ref``.

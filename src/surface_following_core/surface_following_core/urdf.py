@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.errors import ConfigError
 from surface_following_core.names import JOINT_NAMES, SENSOR_JOINT, TIP_LINK
 from surface_following_core.params import ArmParams, LinkParams
@@ -48,17 +49,17 @@ class _Joint:
     kind: str
     parent: str
     child: str
-    xyz: np.ndarray
-    rpy: np.ndarray
-    axis: np.ndarray
+    xyz: FloatArray
+    rpy: FloatArray
+    axis: FloatArray
     element: ET.Element
 
 
 @dataclass(frozen=True)
 class _Inertial:
     mass_kg: float
-    com: np.ndarray  # in the link frame
-    tensor: np.ndarray  # about the COM, in the link frame
+    com: FloatArray  # in the link frame
+    tensor: FloatArray  # about the COM, in the link frame
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ class _Model:
     child_joints: dict[str, list[_Joint]]
 
 
-def _rotation(rpy: np.ndarray) -> np.ndarray:
+def _rotation(rpy: FloatArray) -> FloatArray:
     """URDF fixed-axis roll-pitch-yaw: ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
     cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
     cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
@@ -83,7 +84,7 @@ def _rotation(rpy: np.ndarray) -> np.ndarray:
     )
 
 
-def _floats(path: str, where: str, text: str | None, count: int, default: str) -> np.ndarray:
+def _floats(path: str, where: str, text: str | None, count: int, default: str) -> FloatArray:
     raw = default if text is None else text
     try:
         values = np.array([float(item) for item in raw.split()], dtype=float)
@@ -107,7 +108,7 @@ def _number(path: str, where: str, element: ET.Element, attribute: str) -> float
     return value
 
 
-def _origin(path: str, where: str, parent: ET.Element) -> tuple[np.ndarray, np.ndarray]:
+def _origin(path: str, where: str, parent: ET.Element) -> tuple[FloatArray, FloatArray]:
     origin = parent.find("origin")
     if origin is None:
         return np.zeros(3), np.zeros(3)
@@ -221,7 +222,7 @@ def _inertial(model: _Model, link_name: str) -> _Inertial:
 
 def _rigid_bodies(
     model: _Model, root: str, allowed_moving: tuple[str, ...] = ()
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+) -> dict[str, tuple[FloatArray, FloatArray]]:
     """Links rigidly attached to ``root`` (through fixed joints), with their frames.
 
     Returns ``{link: (R, p)}`` where ``x_root = R x_link + p``. A non-fixed joint in the
@@ -249,8 +250,8 @@ def _rigid_bodies(
 
 
 def _lump(
-    model: _Model, frames: dict[str, tuple[np.ndarray, np.ndarray]]
-) -> tuple[float, np.ndarray, np.ndarray]:
+    model: _Model, frames: dict[str, tuple[FloatArray, FloatArray]]
+) -> tuple[float, FloatArray, FloatArray]:
     """Total mass [kg], COM (3,) [m] and inertia tensor about that COM (3, 3) [kg m^2]."""
     parts = []
     for link_name, (rotation, position) in frames.items():
@@ -262,10 +263,10 @@ def _lump(
                 rotation @ inertial.tensor @ rotation.T,
             )
         )
-    mass = sum(part[0] for part in parts)
+    mass = float(sum(part[0] for part in parts))
     if mass <= 0.0:
         raise ConfigError(f"{model.path}: links {sorted(frames)} have zero total mass")
-    com = sum(part[0] * part[1] for part in parts) / mass
+    com = np.asarray(sum(part[0] * part[1] for part in parts) / mass, dtype=float)
     tensor = np.zeros((3, 3))
     for part_mass, part_com, part_tensor in parts:
         r = part_com - com
@@ -286,20 +287,24 @@ def _check_planar_joint(model: _Model, joint: _Joint) -> None:
         )
 
 
-def _tip_sphere(model: _Model, tip_link: str) -> tuple[np.ndarray, float]:
+def _tip_sphere(model: _Model, tip_link: str) -> tuple[FloatArray, float]:
     """Centre (3,) in ``tip_link``'s frame [m] and radius [m] of its sphere collision."""
     link = model.links.get(tip_link)
     if link is None:
         raise ConfigError(f"{model.path}: no link named {tip_link!r} (the tool tip)")
-    spheres = [c for c in link.findall("collision") if c.find("geometry/sphere") is not None]
+    spheres = [
+        (collision, sphere)
+        for collision in link.findall("collision")
+        if (sphere := collision.find("geometry/sphere")) is not None
+    ]
     if len(spheres) != 1:
         raise ConfigError(
             f"{model.path}: link {tip_link!r} must have exactly one sphere collision "
             f"(the tip), found {len(spheres)}"
         )
     where = f"link {tip_link!r} tip <collision>"
-    centre, _ = _origin(model.path, where, spheres[0])
-    sphere = spheres[0].find("geometry/sphere")
+    collision, sphere = spheres[0]
+    centre, _ = _origin(model.path, where, collision)
     radius = _number(model.path, f"{where} <sphere>", sphere, "radius")
     if radius <= 0.0:
         raise ConfigError(f"{model.path}: {where} sphere radius must be > 0, got {radius!r}")
@@ -386,7 +391,7 @@ def arm_from_urdf(
 
 def tool_params_from_urdf(
     path: str | os.PathLike[str], *, sensor_joint: str = SENSOR_JOINT
-) -> tuple[float, np.ndarray]:
+) -> tuple[float, FloatArray]:
     """Load carried by the F/T sensor: ``(mass_kg, com_in_sensor_m (3,))``.
 
     The load is every link rigidly attached distal to ``sensor_joint`` (the sensor link and
@@ -401,7 +406,7 @@ def tool_params_from_urdf(
 
 def sensor_joint_origin_from_urdf(
     path: str | os.PathLike[str], *, sensor_joint: str = SENSOR_JOINT
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray]:
     """Origin of ``sensor_joint`` in its parent link's frame: ``(xyz_m (3,), rpy_rad (3,))``."""
     model = _load(path)
     joint = _joint(model, sensor_joint, ("fixed",))

@@ -9,10 +9,11 @@ import math
 
 import numpy as np
 
+from surface_following_core.arrays import FloatArray
 from surface_following_core.errors import ConfigError, NonFiniteError, ShapeError
 
 
-def as_vector(name: str, value: object, size: int) -> np.ndarray:
+def as_vector(name: str, value: object, size: int) -> FloatArray:
     """Return ``value`` as a finite float vector of shape ``(size,)``.
 
     Raises:
@@ -27,7 +28,7 @@ def as_vector(name: str, value: object, size: int) -> np.ndarray:
     return array
 
 
-def as_matrix(name: str, value: object, shape: tuple[int, int]) -> np.ndarray:
+def as_matrix(name: str, value: object, shape: tuple[int, int]) -> FloatArray:
     """Return ``value`` as a finite float matrix of the given shape."""
     array = np.asarray(value, dtype=float)
     if array.shape != shape:
