@@ -29,10 +29,10 @@ from surface_following.bags.run_data import (
     WrenchSeries,
 )
 from surface_following.graph.contract import FT_TEMPERATURE, SUPERVISOR_STATUS, WALL_ESTIMATE
+from surface_following_core.names import JOINT_NAMES
 from surface_following_core.units import NS_PER_S
 
 CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"
-JOINT_NAMES = ("joint1", "joint2")
 JOINT_FIELDS = ("position", "velocity", "effort")
 STATUS_NAME = "phase_supervisor"
 # Lockstep repeats are rare (a lost message at start-up); more than this is not a repeat.
