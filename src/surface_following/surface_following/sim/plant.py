@@ -26,31 +26,6 @@ Physics
   ``s * 10**9 // ft_rate_hz`` (floor of the exact instant; the last sample of a period is
   stamped exactly ``time_ns``).
 
-Wall and contact
-----------------
-* The true wall is the nominal one moved towards the robot by ``zeta_m``
-  (``Wall.shifted_towards_robot``). ``wall.urdf``'s origin is a point of its face and its
-  +x the normal ``n`` into the plate; it is placed at ``(d_true, 0) + r n`` (``r`` the tip
-  radius) at the tip-centre height, yawed by ``alpha``, so that ``phi_true(x) = 0`` means the
-  tip sphere touches the face (docs/conventions.md).
-* The compliance of the end-effector assembly (paper Sec. 4.2: "the tip seems to go into
-  the surface") is the tip's contact stiffness and damping (pybullet's soft contact, an
-  implicit spring-damper between tip and wall); the wall keeps Bullet's rigid defaults
-  (its damping of 0.1 N s/m adds to the tip's). Bullet combines restitution and friction
-  as products, so the wall gets restitution 1 and friction 1 and the tip carries the
-  configured values. ``restitutionVelocityThreshold`` is lowered from 0.2 m/s to 1 mm/s so
-  that restitution is not switched off at the paper's slow impact speeds.
-* With a soft contact the rebound is set mainly by the contact damping, not by Bullet's
-  restitution. Measured rebound ratio (outgoing / incoming normal speed, 0.1 m/s, zero
-  torque, tip effective mass 2.1 kg, k = 1.5e4 N/m): c = 50 N s/m, e = 0.5: 0.61 (0.60 at
-  0.02 m/s, 0.61 at 0.2 m/s); c = 50, e = 0: 0.66; c = 0, e = 0.5: 0.98; c = 100,
-  e = 0.5: 0.41. The ratio depends on the posture through the effective mass (0.58 at
-  1.9 kg, 0.70 at 4.2 kg).
-* Ground truth (end of each servo period): ``normal_force_n`` is the sum over the tip-wall
-  contact points of ``normalForce * (-(n_B . n))`` (``contactNormalOnB`` points from the
-  wall to the tip, i.e. along ``-n``), ``penetration_m = max(0, -min contactDistance)``,
-  ``in_contact = normal_force_n > 0``.
-
 F/T sensor sign (checked against the static balance ``tau = J^T n f``, test_plant.py)
 ------------------------------------------------------------------------------------
 pybullet's ``jointReactionForces`` of ``ft_sensor_joint`` is the wrench that the PARENT
@@ -82,11 +57,14 @@ Actuator limits and brake (:mod:`surface_following.sim.actuator_safety`)
 * Brake: :meth:`ArmPlant.safe_torque` is the motor brake ``sat(-D qd_measured)`` for the
   next period, the torque ``arm_sim`` applies instead of a rejected command and after a
   watchdog trip or a stop request.
+
+The configuration is :class:`surface_following.sim.plant_config.PlantConfig`; the pybullet world
+(arm and wall loaded, wall placement, contact parameters, the contact ground truth) is
+:mod:`surface_following.sim.plant_world`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import weakref
@@ -96,7 +74,15 @@ import numpy as np
 import pybullet as p
 
 from surface_following.sim.actuator_safety import brake_torque, govern_speed
+from surface_following.sim.plant_config import PlantConfig, int_at_least
 from surface_following.sim.plant_sensors import Encoder, FtSensorModel
+from surface_following.sim.plant_world import (
+    ContactState,
+    build_world,
+    disconnect,
+    read_contact,
+    rotation_from_quaternion,
+)
 from surface_following_core.constraint import Wall
 from surface_following_core.errors import (
     ConfigError,
@@ -106,7 +92,6 @@ from surface_following_core.errors import (
     SurfaceFollowingError,
 )
 from surface_following_core.kinematics import forward
-from surface_following_core.names import JOINT_NAMES, SENSOR_JOINT, TIP_LINK
 from surface_following_core.params import ArmParams
 from surface_following_core.units import NS_PER_S
 from surface_following_core.urdf import (
@@ -116,238 +101,9 @@ from surface_following_core.urdf import (
     tip_radius_from_urdf,
     tool_params_from_urdf,
 )
-from surface_following_core.validation import (
-    as_vector,
-    finite_scalar,
-    in_range,
-    non_negative,
-    positive,
-)
+from surface_following_core.validation import as_vector
 
-#: Bullet's default (0.2 m/s) would switch restitution off at the paper's impact speeds.
-RESTITUTION_VELOCITY_THRESHOLD_MPS = 1e-3
-
-
-def _int(name: str, value: object, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ConfigError(f"{name} must be an int >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _real(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(f"{name} must be a real number, got {value!r}")
-    return finite_scalar(name, value)
-
-
-def _tuple(name: str, value: object, size: int) -> tuple[float, ...]:
-    if isinstance(value, (str, bytes)):
-        raise ConfigError(f"{name} must be {size} numbers, got {value!r}")
-    try:
-        vector = as_vector(name, value, size)
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, SurfaceFollowingError):
-            raise
-        raise ConfigError(f"{name} must be {size} numbers, got {value!r}") from exc
-    return tuple(vector.tolist())
-
-
-@dataclass(frozen=True)
-class PlantConfig:
-    """Configuration of :class:`ArmPlant`; validated at construction.
-
-    Values not from the paper are plausible choices (see the project's docs).
-
-    Attributes:
-        servo_rate_hz: servo rate [Hz], int; ``10**9 / servo_rate_hz`` must be an integer.
-        ft_rate_hz: F/T sample rate [Hz], int multiple of ``servo_rate_hz`` (paper: 3 kHz).
-        physics_substeps: physics steps per F/T sample (int >= 1).
-        wall_d_m: nominal wall position ``d`` [m].
-        wall_alpha_rad: wall angle ``alpha`` [rad], ``|alpha| < pi/2``.
-        zeta_m: constraint uncertainty [m]: true wall = nominal moved towards the robot.
-        restitution: Bullet restitution of the tip, in [0, 1).
-        contact_stiffness_n_per_m: tip compliance (end-effector assembly) [N/m], > 0.
-        contact_damping_ns_per_m: tip contact damping [N s/m], >= 0.
-        lateral_friction: tip-wall Coulomb friction coefficient, in [0, 1].
-        encoder_counts_per_rev: encoder resolution (paper: 156,400).
-        velocity_filter_cutoff_hz: low-pass of the measured joint velocity [Hz]; 0 = the
-            raw backward difference of the encoder counts.
-        ft_force_noise_std_n, ft_moment_noise_std_nm: white noise per axis [N], [N m].
-        ft_bias: electrical offset (6,) [N, N m] at ``ft_reference_temperature_c``.
-        ft_temperature_coefficients_per_k: drift (6,) [N/K, N m/K].
-        ft_reference_temperature_c: sensor temperature at t = 0 [deg C].
-        ft_temperature_rise_k: warm-up ``T(inf) - T(0)`` [K].
-        ft_temperature_time_constant_s: warm-up time constant [s].
-        ft_force_saturation_n, ft_moment_saturation_nm: measuring range per axis.
-        torque_limits_nm: motor torque limits (2,) [N m] (paper: 245, 40).
-        velocity_limit_radps: joint speed limit [rad/s] (paper: 3 rev/s).
-        brake_damping_nms_per_rad: brake damping ``D`` (2,) [N m s/rad], > 0: the safe
-            torque ``-D qd`` and the gain of the speed governor.
-        gravity_mps2: magnitude of gravity [m/s^2], along -z.
-        seed: seed of the F/T noise (int >= 0).
-        q0_rad: initial joint angles (2,) [rad]; the tip must not start inside the wall.
-    """
-
-    servo_rate_hz: int = 1000
-    ft_rate_hz: int = 3000
-    physics_substeps: int = 3
-    wall_d_m: float = 0.55
-    wall_alpha_rad: float = 0.0
-    zeta_m: float = 0.0
-    restitution: float = 0.5
-    contact_stiffness_n_per_m: float = 1.5e4
-    contact_damping_ns_per_m: float = 50.0
-    lateral_friction: float = 0.05
-    encoder_counts_per_rev: int = 156_400
-    velocity_filter_cutoff_hz: float = 0.0
-    ft_force_noise_std_n: float = 0.05
-    ft_moment_noise_std_nm: float = 0.0025
-    ft_bias: tuple[float, float, float, float, float, float] = (
-        1.2,
-        -0.8,
-        2.5,
-        0.04,
-        -0.03,
-        0.01,
-    )
-    ft_temperature_coefficients_per_k: tuple[float, float, float, float, float, float] = (
-        0.02,
-        -0.015,
-        0.05,
-        0.001,
-        -0.0008,
-        0.0005,
-    )
-    ft_reference_temperature_c: float = 25.0
-    ft_temperature_rise_k: float = 4.0
-    ft_temperature_time_constant_s: float = 600.0
-    ft_force_saturation_n: float = 130.0
-    ft_moment_saturation_nm: float = 10.0
-    torque_limits_nm: tuple[float, float] = (245.0, 40.0)
-    velocity_limit_radps: float = 6.0 * math.pi
-    brake_damping_nms_per_rad: tuple[float, float] = (50.0, 5.0)
-    gravity_mps2: float = 9.81
-    seed: int = 0
-    q0_rad: tuple[float, float] = (0.0, 1.5)
-
-    def __post_init__(self) -> None:
-        prefix = "PlantConfig."
-        servo = _int(prefix + "servo_rate_hz", self.servo_rate_hz, 1)
-        if NS_PER_S % servo:
-            raise ConfigError(
-                f"{prefix}servo_rate_hz must divide 10**9 (integer period in ns), got {servo!r}"
-            )
-        ft = _int(prefix + "ft_rate_hz", self.ft_rate_hz, 1)
-        if ft % servo:
-            raise ConfigError(
-                f"{prefix}ft_rate_hz must be an integer multiple of servo_rate_hz={servo}, "
-                f"got {ft!r}"
-            )
-        substeps = _int(prefix + "physics_substeps", self.physics_substeps, 1)
-        if substeps > 100:
-            raise ConfigError(f"{prefix}physics_substeps must be <= 100, got {substeps!r}")
-        d = positive(prefix + "wall_d_m", _real(prefix + "wall_d_m", self.wall_d_m))
-        alpha = _real(prefix + "wall_alpha_rad", self.wall_alpha_rad)
-        if not abs(alpha) < 0.5 * math.pi:
-            raise ConfigError(f"{prefix}wall_alpha_rad must satisfy |alpha| < pi/2, got {alpha!r}")
-        zeta = _real(prefix + "zeta_m", self.zeta_m)
-        if d - zeta / math.cos(alpha) <= 0.0:
-            raise ConfigError(
-                f"{prefix}zeta_m={zeta!r} moves the wall (d={d}, alpha={alpha}) through the "
-                "robot base (d_true <= 0)"
-            )
-        restitution = _real(prefix + "restitution", self.restitution)
-        if not 0.0 <= restitution < 1.0:
-            raise ConfigError(f"{prefix}restitution must be in [0, 1), got {restitution!r}")
-        values: dict[str, object] = {
-            "servo_rate_hz": servo,
-            "ft_rate_hz": ft,
-            "physics_substeps": substeps,
-            "wall_d_m": d,
-            "wall_alpha_rad": alpha,
-            "zeta_m": zeta,
-            "restitution": restitution,
-        }
-        for name in (
-            "contact_stiffness_n_per_m",
-            "ft_force_saturation_n",
-            "ft_moment_saturation_nm",
-            "ft_temperature_time_constant_s",
-            "velocity_limit_radps",
-            "gravity_mps2",
-        ):
-            values[name] = positive(prefix + name, _real(prefix + name, getattr(self, name)))
-        for name in (
-            "contact_damping_ns_per_m",
-            "ft_force_noise_std_n",
-            "ft_moment_noise_std_nm",
-            "velocity_filter_cutoff_hz",
-        ):
-            values[name] = non_negative(prefix + name, _real(prefix + name, getattr(self, name)))
-        values["lateral_friction"] = in_range(
-            prefix + "lateral_friction",
-            _real(prefix + "lateral_friction", self.lateral_friction),
-            0.0,
-            1.0,
-        )
-        if values["velocity_filter_cutoff_hz"] >= 0.5 * servo:
-            raise ConfigError(
-                f"{prefix}velocity_filter_cutoff_hz must be below the servo Nyquist rate "
-                f"{0.5 * servo:g} Hz, got {self.velocity_filter_cutoff_hz!r}"
-            )
-        for name in (
-            "ft_reference_temperature_c",
-            "ft_temperature_rise_k",
-        ):
-            values[name] = _real(prefix + name, getattr(self, name))
-        values["encoder_counts_per_rev"] = _int(
-            prefix + "encoder_counts_per_rev", self.encoder_counts_per_rev, 1
-        )
-        values["seed"] = _int(prefix + "seed", self.seed, 0)
-        values["ft_bias"] = _tuple(prefix + "ft_bias", self.ft_bias, 6)
-        values["ft_temperature_coefficients_per_k"] = _tuple(
-            prefix + "ft_temperature_coefficients_per_k", self.ft_temperature_coefficients_per_k, 6
-        )
-        limits = _tuple(prefix + "torque_limits_nm", self.torque_limits_nm, 2)
-        for i, limit in enumerate(limits):
-            if limit <= 0.0:
-                raise ConfigError(f"{prefix}torque_limits_nm[{i}] must be > 0, got {limit!r}")
-        values["torque_limits_nm"] = limits
-        damping = _tuple(prefix + "brake_damping_nms_per_rad", self.brake_damping_nms_per_rad, 2)
-        for i, value in enumerate(damping):
-            if value <= 0.0:
-                raise ConfigError(
-                    f"{prefix}brake_damping_nms_per_rad[{i}] must be > 0, got {value!r}"
-                )
-        values["brake_damping_nms_per_rad"] = damping
-        values["q0_rad"] = _tuple(prefix + "q0_rad", self.q0_rad, 2)
-        for name, value in values.items():
-            object.__setattr__(self, name, value)
-
-    @property
-    def ft_samples_per_step(self) -> int:
-        """F/T samples per servo period: ``ft_rate_hz // servo_rate_hz``."""
-        return self.ft_rate_hz // self.servo_rate_hz
-
-    @property
-    def servo_period_ns(self) -> int:
-        """Servo period [ns] (exact)."""
-        return NS_PER_S // self.servo_rate_hz
-
-    @property
-    def physics_dt_s(self) -> float:
-        """Physics time step [s]: ``1 / (ft_rate_hz physics_substeps)``."""
-        return 1.0 / (self.ft_rate_hz * self.physics_substeps)
-
-    @property
-    def nominal_wall(self) -> Wall:
-        """The wall the controller is told about."""
-        return Wall(d_m=self.wall_d_m, alpha_rad=self.wall_alpha_rad)
-
-    @property
-    def true_wall(self) -> Wall:
-        """The real wall: nominal moved towards the robot by ``zeta_m``."""
-        return self.nominal_wall.shifted_towards_robot(self.zeta_m)
+__all__ = ["ArmPlant", "ContactState", "PlantConfig", "StepResult"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -398,34 +154,6 @@ class StepResult:
     penetration_m: float
     tip_position_m: np.ndarray
     phi_true_m: float
-
-
-@dataclass(frozen=True)
-class ContactState:
-    """Tip-wall contact ground truth (see the module docstring)."""
-
-    in_contact: bool
-    normal_force_n: float
-    penetration_m: float
-    points: int
-
-
-def _rotation_from_quaternion(x: float, y: float, z: float, w: float) -> list[float]:
-    """Row-major 3x3 rotation of a unit quaternion ``(x, y, z, w)``."""
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return [
-        1.0 - 2.0 * (yy + zz),
-        2.0 * (xy - wz),
-        2.0 * (xz + wy),
-        2.0 * (xy + wz),
-        1.0 - 2.0 * (xx + zz),
-        2.0 * (yz - wx),
-        2.0 * (xz - wy),
-        2.0 * (yz + wx),
-        1.0 - 2.0 * (xx + yy),
-    ]
 
 
 class ArmPlant:
@@ -489,7 +217,7 @@ class ArmPlant:
         if cid < 0:
             raise SurfaceFollowingError("pybullet could not open a DIRECT client")
         self._cid = cid
-        self._finalizer = weakref.finalize(self, _disconnect, cid)
+        self._finalizer = weakref.finalize(self, disconnect, cid)
         try:
             self._build(arm_file, wall_file)
         except BaseException:
@@ -500,94 +228,16 @@ class ArmPlant:
     # -- construction -------------------------------------------------------------------
 
     def _build(self, arm_file: str, wall_file: str) -> None:
-        config = self._config
-        cid = self._cid
-        p.setGravity(0.0, 0.0, -config.gravity_mps2, physicsClientId=cid)
-        p.setPhysicsEngineParameter(
-            fixedTimeStep=config.physics_dt_s,
-            numSubSteps=1,
-            restitutionVelocityThreshold=RESTITUTION_VELOCITY_THRESHOLD_MPS,
-            physicsClientId=cid,
+        world = build_world(
+            self._cid, self._config, arm_file, wall_file, self._tip_radius_m, self._true_wall
         )
-        try:
-            arm = p.loadURDF(
-                arm_file,
-                basePosition=(0.0, 0.0, 0.0),
-                useFixedBase=True,
-                flags=p.URDF_USE_INERTIA_FROM_FILE,
-                physicsClientId=cid,
-            )
-            wall = p.loadURDF(wall_file, useFixedBase=True, physicsClientId=cid)
-        except p.error as exc:
-            raise ConfigError(f"pybullet cannot load {arm_file!r} / {wall_file!r}: {exc}") from exc
-        self._arm = arm
-        self._wall_body = wall
-
-        joints: dict[str, int] = {}
-        links: dict[str, int] = {}
-        for index in range(p.getNumJoints(arm, physicsClientId=cid)):
-            info = p.getJointInfo(arm, index, physicsClientId=cid)
-            joints[info[1].decode()] = index
-            links[info[12].decode()] = index
-        for name in (*JOINT_NAMES, SENSOR_JOINT):
-            if name not in joints:
-                raise ConfigError(f"{arm_file}: pybullet finds no joint {name!r}")
-        if TIP_LINK not in links:
-            raise ConfigError(f"{arm_file}: pybullet finds no link {TIP_LINK!r}")
-        self._joints = [joints[name] for name in JOINT_NAMES]
-        self._sensor = joints[SENSOR_JOINT]
-        self._tip = links[TIP_LINK]
-
-        # pybullet reports the joint reaction in the child's inertial frame: it must be the
-        # sensor frame for the raw sample to be in the sensor frame.
-        inertial = p.getDynamicsInfo(arm, self._sensor, physicsClientId=cid)
-        if max(abs(v) for v in inertial[3]) > 1e-12 or abs(inertial[4][3]) < 1.0 - 1e-12:
-            raise ConfigError(
-                f"{arm_file}: the <inertial> origin of the F/T sensor link must be its link "
-                f"frame, got xyz={inertial[3]}, quaternion={inertial[4]}"
-            )
-
-        p.setJointMotorControlArray(
-            arm, self._joints, p.VELOCITY_CONTROL, forces=[0.0, 0.0], physicsClientId=cid
-        )
-        for link in range(-1, p.getNumJoints(arm, physicsClientId=cid)):
-            p.changeDynamics(
-                arm,
-                link,
-                linearDamping=0.0,
-                angularDamping=0.0,
-                jointDamping=0.0,
-                physicsClientId=cid,
-            )
-        p.enableJointForceTorqueSensor(arm, self._sensor, True, physicsClientId=cid)
-        p.changeDynamics(
-            arm,
-            self._tip,
-            contactStiffness=config.contact_stiffness_n_per_m,
-            contactDamping=config.contact_damping_ns_per_m,
-            restitution=config.restitution,
-            lateralFriction=config.lateral_friction,
-            physicsClientId=cid,
-        )
-        p.changeDynamics(wall, -1, restitution=1.0, lateralFriction=1.0, physicsClientId=cid)
-
-        # Tip-centre height: the wall face must be centred on it.
-        for index in self._joints:
-            p.resetJointState(arm, index, 0.0, 0.0, physicsClientId=cid)
-        tip_state = p.getLinkState(
-            arm, self._tip, computeForwardKinematics=True, physicsClientId=cid
-        )
-        self._tip_height_m = float(tip_state[4][2])
-        wall_model = self._true_wall
-        normal = wall_model.normal
-        face = wall_model.point_m + self._tip_radius_m * normal
-        p.resetBasePositionAndOrientation(
-            wall,
-            (float(face[0]), float(face[1]), self._tip_height_m),
-            p.getQuaternionFromEuler((0.0, 0.0, wall_model.alpha_rad)),
-            physicsClientId=cid,
-        )
-        self._n3 = (float(normal[0]), float(normal[1]), 0.0)
+        self._arm = world.arm
+        self._wall_body = world.wall
+        self._joints = world.joints
+        self._sensor = world.sensor
+        self._tip = world.tip
+        self._tip_height_m = world.tip_height_m
+        self._n3 = world.normal_xyz
 
     # -- life cycle ---------------------------------------------------------------------
 
@@ -619,7 +269,7 @@ class ArmPlant:
             ReachError: if ``q0`` puts the tip inside the true wall.
         """
         if seed is not None:
-            _int("seed", seed, 0)
+            int_at_least("seed", seed, 0)
         q = as_vector("q0", self._config.q0_rad if q0 is None else q0, 2)
         qd = np.zeros(2) if qd0 is None else as_vector("qd0", qd0, 2)
         for i, limits in enumerate(self._joint_limits):
@@ -736,7 +386,7 @@ class ArmPlant:
                 step_simulation(physicsClientId=cid)
             wrenches.extend(get_joint_state(arm, sensor, physicsClientId=cid)[2])
             rotations.extend(
-                _rotation_from_quaternion(
+                rotation_from_quaternion(
                     *get_link_state(
                         arm, sensor, computeForwardKinematics=True, physicsClientId=cid
                     )[1]
@@ -802,25 +452,7 @@ class ArmPlant:
 
     def contact_state(self) -> ContactState:
         """Tip-wall contact from pybullet's contact points of the last physics step."""
-        points = p.getContactPoints(
-            self._arm, self._wall_body, self._tip, -1, physicsClientId=self._cid
-        )
-        if not points:
-            return ContactState(in_contact=False, normal_force_n=0.0, penetration_m=0.0, points=0)
-        nx, ny, _ = self._n3
-        force = 0.0
-        depth = 0.0
-        for point in points:
-            normal_on_wall = point[7]
-            force += point[9] * -(normal_on_wall[0] * nx + normal_on_wall[1] * ny)
-            depth = max(depth, -point[8])
-        force = max(force, 0.0)
-        return ContactState(
-            in_contact=force > 0.0,
-            normal_force_n=force,
-            penetration_m=depth,
-            points=len(points),
-        )
+        return read_contact(self._cid, self._arm, self._wall_body, self._tip, self._n3)
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """True ``(q (2,) [rad], qd (2,) [rad/s])`` now."""
@@ -840,7 +472,7 @@ class ArmPlant:
         state = p.getLinkState(
             self._arm, self._sensor, computeForwardKinematics=True, physicsClientId=self._cid
         )
-        return np.array(_rotation_from_quaternion(*state[1])).reshape(3, 3)
+        return np.array(rotation_from_quaternion(*state[1])).reshape(3, 3)
 
     def tip_position_pybullet(self) -> np.ndarray:
         """Tip-sphere centre (3,) [m] in base as pybullet's forward kinematics places it."""
@@ -917,8 +549,3 @@ class ArmPlant:
     def ft_saturation_count(self) -> int:
         """F/T samples with at least one clipped channel."""
         return self._ft_saturations
-
-
-def _disconnect(cid: int) -> None:
-    with contextlib.suppress(p.error):  # already disconnected
-        p.disconnect(physicsClientId=cid)
