@@ -200,7 +200,7 @@ def test_a_directory_that_is_not_a_bag_is_refused(tmp_path) -> None:
     (tmp_path / "notes" / "metadata.yaml").write_text("title: not a bag\n")
     result = run_report(str(tmp_path / "notes"))
     assert result.returncode != 0
-    assert "not a rosbag2 bag" in result.stderr
+    assert "notes/metadata.yaml: not rosbag2 metadata" in result.stderr
     assert "Traceback" not in result.stderr
 
 
