@@ -31,7 +31,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from surface_following.bags import PARAMS_KEY, TruncatedBagError, load_run
 from surface_following.graph import conversions, topics
-from surface_following.run import bringup, inprocess
+from surface_following.params.overrides import parse_override
+from surface_following.run import inprocess
 
 # Short CDABC segments: one cycle takes ~3 s of sim time instead of ~5 s.
 # Machinery tests (bags, recording, replay, report) run one short cycle on the soft 15 kN/m
@@ -60,7 +61,7 @@ def ros_type_name(message_type: type) -> str:
 
 def merged_params(overrides: Sequence[str]) -> dict[str, Any]:
     """Every node's parameter values of a run: config/paper.yaml plus ``key:=value`` overrides."""
-    values = dict(bringup.parse_override(text) for text in overrides)
+    values = dict(parse_override(text) for text in overrides)
     return inprocess.values_from_params_file(inprocess.default_params_file(), values)
 
 

@@ -32,8 +32,9 @@ from rclpy.executors import SingleThreadedExecutor
 from surface_following.graph import topics
 from surface_following.graph.match_report import MatchReporter
 from surface_following.params import settings
+from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
-from surface_following.run.bringup import EXPECTED_MATCHES, executable, parse_override
+from surface_following.run.bringup import EXPECTED_MATCHES, executable
 from surface_following.sim import description
 from surface_following_core.trajectory import CdabcTrajectory
 

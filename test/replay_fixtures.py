@@ -32,6 +32,7 @@ from rosbags.typesys import Stores, get_typestore
 from surface_following.cli.inspect_tools import type_name_of
 from surface_following.graph import conversions, topics
 from surface_following.graph.match_report import MatchReporter
+from surface_following.params.overrides import overrides_yaml
 from surface_following.run import bringup
 
 # One short CDABC cycle that still lands on a 5 mm closer wall (~2.6 s of sim time).
@@ -166,7 +167,7 @@ def node_arguments(node: str, overrides: Sequence[str]) -> list[str]:
     The same routing as `bringup` (shared keys go to every node, a node's own keys only to
     it), written as ``-p`` arguments.
     """
-    document = bringup.overrides_yaml(list(overrides))
+    document = overrides_yaml(list(overrides))
     values = {
         **document.get("/**", {}).get("ros__parameters", {}),
         **document.get(node, {}).get("ros__parameters", {}),

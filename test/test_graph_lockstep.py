@@ -14,8 +14,8 @@ import pytest
 from graph_probe import Capture, run_graph
 
 from surface_following.graph import conversions, topics
+from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
-from surface_following.run.bringup import parse_override
 
 NORMAL = np.array([1.0, 0.0])  # the paper.yaml wall: alpha = 0
 F_ND = 45.0

@@ -25,8 +25,9 @@ from sensor_msgs.msg import JointState
 from surface_following.graph import conversions, topics
 from surface_following.graph.match_report import MatchReporter
 from surface_following.graph.qos import LOCKSTEP
+from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
-from surface_following.run.bringup import executable, parse_override
+from surface_following.run.bringup import executable
 from surface_following.run.isolation import claim_domain_id
 
 ZETAS_MM = (0.0, 5.0)

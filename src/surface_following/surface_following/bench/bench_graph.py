@@ -20,6 +20,7 @@ import yaml
 
 from surface_following import bags
 from surface_following.graph import topics
+from surface_following.params.overrides import overrides_yaml
 from surface_following.run import bringup, experiment, inprocess
 from surface_following_core.units import NS_PER_S
 
@@ -70,7 +71,7 @@ def graph_run(
     else:
         log_dir = Path(tempfile.mkdtemp(prefix="graph-", dir=work_dir))
         override_file = log_dir / "overrides.yaml"
-        document = bringup.overrides_yaml([*all_overrides, "zeta_mm:=5.0", "mode:=transition"])
+        document = overrides_yaml([*all_overrides, "zeta_mm:=5.0", "mode:=transition"])
         override_file.write_text(yaml.safe_dump(document))
         graph = bringup.run_graph([params, override_file], log_dir, composed=composed)
         wall_s, sim_s, processes, bag = graph.wall_s, graph.sim_s, graph.processes, None

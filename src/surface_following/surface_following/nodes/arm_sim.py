@@ -51,9 +51,9 @@ from std_srvs.srv import Trigger
 from surface_following.graph import conversions, topics
 from surface_following.graph.match_report import MatchReports
 from surface_following.nodes.node_main import run_node
-from surface_following.params import settings
-from surface_following.params.parameters import declare_parameters
-from surface_following.sim import actuator_safety, description
+from surface_following.params import cores, settings
+from surface_following.params.parameters import declare_parameters, node_options
+from surface_following.sim import actuator_safety
 from surface_following.sim.actuator_safety import (
     CommandCheck,
     CommandWatchdog,
@@ -61,8 +61,7 @@ from surface_following.sim.actuator_safety import (
     SafetyCounters,
     SafetyReport,
 )
-from surface_following.sim.plant import ArmPlant, StepResult
-from surface_following_core.trajectory import CdabcTrajectory
+from surface_following.sim.plant import StepResult
 
 MATCH_SETTLE_POLLS = 10  # x 50 ms
 LATCHED_ACK_WAIT = Duration(seconds=1.0)  # at start, for the safety topic's 'waiting'
@@ -85,39 +84,23 @@ class ArmSimNode(Node):
     """Converts commands to torques for the plant and the plant's results to messages."""
 
     def __init__(self) -> None:
-        super().__init__("arm_sim")
+        super().__init__("arm_sim", **node_options("arm_sim"))
         values = declare_parameters(self, settings.SHARED + settings.ARM_SIM)
-        name = self.get_name()
-        self._timing = settings.core_config(name, lambda: settings.timing(values))
-        trajectory = settings.core_config(
-            name,
-            lambda: CdabcTrajectory(
-                settings.trajectory_config(values),
-                description.arm(),
-                settings.nominal_wall(values),
-            ),
-        )
-        q0 = tuple(float(v) for v in trajectory.sample(0.0).q)
-        self._plant = ArmPlant(
-            settings.plant_config(name, values, q0),
-            description.urdf_path(),
-            description.urdf_path("wall.urdf"),
-        )
-        self._last_step = round((trajectory.duration_s + values["tail_s"]) * 1e9) // (
-            self._timing.servo_period_ns
-        )
-        self._clock_every_steps = settings.clock_every_steps(name, values)
+        core = cores.build_arm_sim(values, self.get_name())
+        self._timing = core.timing
+        self._plant = core.plant()
+        self._last_step = core.last_step
+        self._clock_every_steps = core.clock_every_steps
         self._start_when_matched = values["start_when_matched"]
         self._step = -1  # not started
         self._matched_polls = 0
         self._recent: list[StepResult] = []
         self._published_at = 0.0
         self._retransmit_after_s = values["retransmit_after_s"]
-        self._start_timeout_s, self._command_timeout_s = settings.watchdog_timeouts(name, values)
+        self._start_timeout_s = core.start_timeout_s
+        self._command_timeout_s = core.command_timeout_s
         self._watchdog = CommandWatchdog(WATCHDOG_MAX_POLL_GAP_S)
-        self._brake_max_steps = max(
-            1, round(values["brake_max_s"] * 1e9) // self._timing.servo_period_ns
-        )
+        self._brake_max_steps = core.brake_max_steps
         self._brake_steps = 0
         self._brake_exit_code = 0
         self._safety = SafetyCounters()

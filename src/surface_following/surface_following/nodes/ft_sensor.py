@@ -18,8 +18,8 @@ from sensor_msgs.msg import JointState, Temperature
 from surface_following.graph import conversions, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
 from surface_following.nodes.node_main import run_node
-from surface_following.params import settings
-from surface_following.params.parameters import declare_parameters
+from surface_following.params import cores, settings
+from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.ft_pipeline import FtPipeline
 from surface_following_core.kinematics import sensor_rotation
 
@@ -28,10 +28,11 @@ class FtSensorNode(Node):
     """Runs every raw sample through the core's F/T pipeline, in stamp order."""
 
     def __init__(self) -> None:
-        super().__init__("ft_sensor")
+        super().__init__("ft_sensor", **node_options("ft_sensor"))
         values = declare_parameters(self, settings.SHARED + settings.FT_SENSOR)
-        self._timing = settings.core_config(self.get_name(), lambda: settings.timing(values))
-        self._pipeline = FtPipeline(settings.ft_pipeline_config(self.get_name(), values))
+        core = cores.build_ft_sensor(values, self.get_name())
+        self._timing = core.timing
+        self._pipeline = FtPipeline(core.pipeline_config)
         self._rotations: StampStore[np.ndarray] = StampStore()
         self._pending: list[tuple[int, np.ndarray]] = []
         self._temperatures: StampStore[float] = StampStore()

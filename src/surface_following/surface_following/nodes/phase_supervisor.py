@@ -23,29 +23,18 @@ from std_msgs.msg import String
 from surface_following.graph import conversions, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
-from surface_following.params import settings
-from surface_following.params.parameters import declare_parameters
-from surface_following.sim import description
+from surface_following.params import cores, settings
+from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.errors import SurfaceFollowingError
-from surface_following_core.task import Supervisor
 
 
 class PhaseSupervisorNode(Node):
     """Converts the step's joint state and wrench, calls the core, publishes the phase."""
 
     def __init__(self) -> None:
-        super().__init__("phase_supervisor")
+        super().__init__("phase_supervisor", **node_options("phase_supervisor"))
         values = declare_parameters(self, settings.SHARED + settings.PHASE_SUPERVISOR)
-        name = self.get_name()
-        self._supervisor = settings.core_config(
-            name,
-            lambda: Supervisor(
-                arm=description.arm(),
-                nominal_wall=settings.nominal_wall(values),
-                trajectory_config=settings.trajectory_config(values),
-                phase_config=settings.phase_config(name, values),
-            ),
-        )
+        self._supervisor = cores.build_phase_supervisor(values, self.get_name()).supervisor
         self._joints: StampStore[conversions.JointSample] = StampStore()
         self._wrenches: StampStore[np.ndarray] = StampStore()
         self._answers: RecentAnswers[DiagnosticArray] = RecentAnswers()

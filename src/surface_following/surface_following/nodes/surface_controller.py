@@ -21,33 +21,21 @@ from sensor_msgs.msg import JointState
 from surface_following.graph import conversions, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
-from surface_following.params import settings
-from surface_following.params.parameters import declare_parameters
-from surface_following.sim import description
+from surface_following.params import cores, settings
+from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.errors import SurfaceFollowingError
 from surface_following_core.phase import Phase
-from surface_following_core.task import ServoController
 
 
 class SurfaceControllerNode(Node):
     """Converts the step's inputs, calls the core's servo controller, publishes the torque."""
 
     def __init__(self) -> None:
-        super().__init__("surface_controller")
+        super().__init__("surface_controller", **node_options("surface_controller"))
         values = declare_parameters(self, settings.SHARED + settings.SURFACE_CONTROLLER)
-        name = self.get_name()
-        self._timing = settings.core_config(name, lambda: settings.timing(values))
-        self._servo = settings.core_config(
-            name,
-            lambda: ServoController(
-                arm=description.arm(),
-                nominal_wall=settings.nominal_wall(values),
-                trajectory_config=settings.trajectory_config(values),
-                gains=settings.control_gains(name, values),
-                beta_0=np.array(values["beta_0"]),
-                servo_period_s=self._timing.servo_period_ns / 1e9,
-            ),
-        )
+        core = cores.build_surface_controller(values, self.get_name())
+        self._timing = core.timing
+        self._servo = core.servo
         self._joints: StampStore[conversions.JointSample] = StampStore()
         self._statuses: StampStore[conversions.SupervisorStatus] = StampStore()
         self._wrenches: StampStore[np.ndarray] = StampStore()

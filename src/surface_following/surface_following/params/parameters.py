@@ -1,15 +1,17 @@
 """Parameters declared from one table per node, with descriptors, checked at start.
 
-Configuration flows one way: ``config/*.yaml`` → parameters declared here (description and
-range visible to ``ros2 param describe``) → one frozen config object of the core. Unknown
-keys, wrong types and out-of-range values stop the node before it does anything, with a
-message naming the node, the key, the value and the allowed range.
+Configuration flows one way: ``config/*.yaml`` and ``-p`` → parameters declared here
+(description and range visible to ``ros2 param describe``) → the core's frozen configs
+(:mod:`surface_following.params.cores`). Unknown keys, wrong types and out-of-range values
+stop the node before it does anything, with a message naming the node, the key, the value
+and the allowed range. Only rclpy's public API is used.
 """
 
 from __future__ import annotations
 
+import re
 import sys
-from collections.abc import Iterable, MutableMapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,6 +22,26 @@ from rclpy.parameter import Parameter
 
 # Parameters rclpy itself declares or accepts on every node.
 BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+
+
+class RosYamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, plus a plain ``1e6`` or ``2.5e-3`` read as a float.
+
+    rcl's parser (parameter files, ``-p``; ``ros2 param`` too) reads those as doubles;
+    YAML 1.1, which PyYAML follows, wants a dot and a signed exponent (``1.0e+6``).
+    """
+
+
+RosYamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+def ros_yaml(text: str) -> Any:
+    """A YAML text read as rcl types it (:class:`RosYamlLoader`; ``'1e6'`` stays a string)."""
+    return yaml.load(text, Loader=RosYamlLoader)
 
 
 class ParameterError(ValueError):
@@ -114,8 +136,10 @@ class ParameterSpec:
         return value
 
 
-def command_line_parameters(argv: Sequence[str]) -> dict[str, Any]:
-    """``-p name:=value`` / ``--param name:=value`` pairs after ``--ros-args`` (YAML values)."""
+def command_line_parameters(argv: Sequence[str], node_name: str) -> dict[str, Any]:
+    """The ``-p name:=value`` / ``--param name:=value`` pairs after ``--ros-args`` that apply
+    to ``node_name``: every plain ``name``, and ``node:name`` for this node (YAML values,
+    typed as rcl types them)."""
     values: dict[str, Any] = {}
     inside = False
     args = list(argv)
@@ -126,44 +150,57 @@ def command_line_parameters(argv: Sequence[str]) -> dict[str, Any]:
             inside = False
         elif inside and arg in ("-p", "--param") and i + 1 < len(args):
             name, sep, raw = args[i + 1].partition(":=")
-            if sep:
-                values[name] = yaml.safe_load(raw)
+            node, _, name = name.rpartition(":")
+            if sep and node in ("", node_name):
+                values[name] = ros_yaml(raw)
     return values
 
 
-def declare_parameters(
-    node: Node, specs: Iterable[ParameterSpec], argv: Sequence[str] | None = None
-) -> dict[str, Any]:
-    """Declare every spec on ``node`` and return the checked values by name.
+def node_options(node_name: str, argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """rclpy ``Node`` keyword arguments for a node that calls :func:`declare_parameters`.
 
-    ``-p name:=value`` on the command line (``argv``, default ``sys.argv``) overrides the
-    parameter file even where the file sets the key in the node's own section: rcl ranks a
-    node's section above ``-p`` (which it files under ``/**``), which is not what a user
-    typing an override expects.
+    Every key rcl gives the node is declared at once (so that an unknown key can be
+    refused), and the node's own ``-p`` (``argv``, default ``sys.argv``) are passed as the
+    constructor's overrides, which rclpy applies after rcl's: ``-p key:=value`` on a node's
+    command line beats its parameter files, even a key in the node's own section (where rcl
+    alone would rank the file's section above ``-p``, which it files under ``/**``).
+    """
+    command_line = command_line_parameters(sys.argv if argv is None else argv, node_name)
+    return {
+        "parameter_overrides": [Parameter(name, value=v) for name, v in command_line.items()],
+        "automatically_declare_parameters_from_overrides": True,
+    }
+
+
+def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, Any]:
+    """Declare every spec on ``node`` (made with :func:`node_options`) and return the
+    checked values by name.
+
+    A value rclpy holds for a spec (from the parameter files, or ``-p``) replaces its
+    default; it is checked, converted to the spec's type (YAML's ``5`` for a float is
+    5.0) and declared read-only with the spec's descriptor.
 
     Raises:
-        ParameterError: for an override (YAML or ``-p``) that no spec declares, a wrong
-            type, or a value outside its range.
+        ParameterError: for a key that no spec declares, a wrong type, or a value outside
+            its range.
     """
     table = {spec.name: spec for spec in specs}
-    # rclpy keeps YAML and command-line values in this mapping until they are declared;
-    # it has no public accessor, and undeclared keys would otherwise be ignored silently.
-    overrides: MutableMapping[str, Parameter] = node._parameter_overrides
-    for name, value in command_line_parameters(sys.argv if argv is None else argv).items():
-        overrides[name] = Parameter(name, value=value)
-    unknown = sorted(set(overrides) - set(table) - BUILTIN_PARAMETERS)
+    name = node.get_name()
+    given = {
+        key: node.get_parameter(key).value
+        for key in node.list_parameters([], 0).names
+        if key not in BUILTIN_PARAMETERS
+    }
+    unknown = sorted(set(given) - set(table))
     if unknown:
         raise ParameterError(
-            f"unknown parameter(s) {unknown} for node '{node.get_name()}'; "
-            f"it declares: {sorted(table)}"
+            f"unknown parameter(s) {unknown} for node '{name}'; it declares: {sorted(table)}"
         )
     values: dict[str, Any] = {}
-    for name, spec in table.items():
-        raw = overrides[name].value if name in overrides else spec.default
-        value = spec.check(node.get_name(), raw)
-        if name in overrides:
-            overrides[name] = Parameter(name, value=value)  # type as declared (5 -> 5.0)
-        default = list(spec.default) if spec.kind is list else spec.default
-        node.declare_parameter(name, default, spec.descriptor())
-        values[name] = value
+    for key, spec in table.items():
+        value = spec.check(name, given.get(key, spec.default))
+        if key in given:
+            node.undeclare_parameter(key)  # declared from the override, without descriptor
+        node.declare_parameter(key, value, spec.descriptor(), ignore_override=True)
+        values[key] = value
     return values

@@ -1,16 +1,24 @@
 """Parameter tables of the four nodes and the core config objects built from them.
 
+The tables are the one place a parameter is written: name (with its unit), type and
+default (the default's Python type), range or choices, and description. To add one, add a
+:class:`ParameterSpec` to its node's table (or to ``SHARED``), set it in
+``config/paper.yaml`` if the paper run needs another value; a parameter named like a field
+of the core config it feeds reaches that field with no other change (:func:`from_values`).
+
 ``SHARED`` parameters describe the task every node must agree on (rates, the nominal wall,
 the trajectory, the control mode); every node declares them, so a parameter file can set
 them once under ``/**:``. Each node adds its own table. The builders turn checked values
-into the core's frozen configs; a core ``ConfigError`` (inconsistent values) is re-raised
-as :class:`ParameterError` naming the node.
+into the core's frozen configs, each field from the parameter of the same name; only a
+field whose parameter has another name or unit is given by hand. A core ``ConfigError``
+(inconsistent values) is re-raised as :class:`ParameterError` naming the node.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
 from surface_following.graph.lockstep import LockstepError, LockstepTiming
@@ -75,6 +83,21 @@ SHARED = (
 T = TypeVar("T")
 
 
+def from_values(config: Callable[..., T], values: Mapping[str, Any], **given: Any) -> T:
+    """The frozen dataclass ``config`` built from parameter values, field by field.
+
+    Each init field takes ``given[field]`` if given (a field whose parameter has another
+    name or unit), else the parameter of the same name (a list as a tuple), else keeps the
+    core's default (a knob no node exposes: ``test_settings`` lists them).
+    """
+    kwargs = dict(given)
+    for field in dataclasses.fields(config):
+        if field.init and field.name not in kwargs and field.name in values:
+            value = values[field.name]
+            kwargs[field.name] = tuple(value) if isinstance(value, list) else value
+    return config(**kwargs)
+
+
 def core_config(node_name: str, build: Callable[[], T]) -> T:
     """Run a core config constructor, re-raising its errors as ParameterError."""
     try:
@@ -83,17 +106,17 @@ def core_config(node_name: str, build: Callable[[], T]) -> T:
         raise ParameterError(f"node '{node_name}': inconsistent parameters: {error}") from error
 
 
-def timing(values: dict[str, Any]) -> LockstepTiming:
+def timing(values: Mapping[str, Any]) -> LockstepTiming:
     return LockstepTiming.from_rates(
         values["servo_rate_hz"], values["ft_rate_hz"], values["temperature_rate_hz"]
     )
 
 
-def nominal_wall(values: dict[str, Any]) -> Wall:
+def nominal_wall(values: Mapping[str, Any]) -> Wall:
     return Wall(d_m=values["wall_d_m"], alpha_rad=math.radians(values["wall_alpha_deg"]))
 
 
-def clock_every_steps(node_name: str, values: dict[str, Any]) -> int:
+def clock_every_steps(node_name: str, values: Mapping[str, Any]) -> int:
     """Servo steps per ``/clock`` message (``servo_rate_hz / clock_rate_hz``, an integer)."""
     steps = values["servo_rate_hz"] / values["clock_rate_hz"]
     if steps < 1.0 or abs(steps - round(steps)) > 1e-9:
@@ -104,42 +127,20 @@ def clock_every_steps(node_name: str, values: dict[str, Any]) -> int:
     return round(steps)
 
 
-def plant_config(node_name: str, values: dict[str, Any], q0_rad: tuple[float, float]):
+def plant_config(node_name: str, values: Mapping[str, Any], q0_rad: tuple[float, float]):
     """The simulator's PlantConfig (imported lazily: it pulls in pybullet)."""
     from surface_following.sim.plant import PlantConfig
 
-    names = [
-        "physics_substeps",
-        "restitution",
-        "contact_stiffness_n_per_m",
-        "contact_damping_ns_per_m",
-        "lateral_friction",
-        "encoder_counts_per_rev",
-        "velocity_filter_cutoff_hz",
-        "ft_force_noise_std_n",
-        "ft_moment_noise_std_nm",
-        "ft_reference_temperature_c",
-        "ft_temperature_rise_k",
-        "ft_temperature_time_constant_s",
-        "ft_force_saturation_n",
-        "ft_moment_saturation_nm",
-        "velocity_limit_radps",
-        "seed",
-    ]
     return core_config(
         node_name,
-        lambda: PlantConfig(
+        lambda: from_values(
+            PlantConfig,
+            values,
             servo_rate_hz=round(values["servo_rate_hz"]),
             ft_rate_hz=round(values["ft_rate_hz"]),
-            wall_d_m=values["wall_d_m"],
             wall_alpha_rad=math.radians(values["wall_alpha_deg"]),
             zeta_m=values["zeta_mm"] * 1e-3,
-            ft_bias=tuple(values["ft_bias"]),
-            ft_temperature_coefficients_per_k=tuple(values["ft_temperature_coefficients_per_k"]),
-            torque_limits_nm=tuple(values["torque_limits_nm"]),
-            brake_damping_nms_per_rad=tuple(values["brake_damping_nms_per_rad"]),
             q0_rad=q0_rad,
-            **{name: values[name] for name in names},
         ),
     )
 
@@ -148,7 +149,7 @@ def plant_config(node_name: str, values: dict[str, Any], q0_rad: tuple[float, fl
 COMMAND_TIMEOUT_PER_RETRANSMIT = 2.0
 
 
-def watchdog_timeouts(node_name: str, values: dict[str, Any]) -> tuple[float, float]:
+def watchdog_timeouts(node_name: str, values: Mapping[str, Any]) -> tuple[float, float]:
     """``(start_timeout_s, command_timeout_s)`` [s], checked against ``retransmit_after_s``.
 
     A lost message is answered by a retransmission after ``retransmit_after_s`` (wall
@@ -164,24 +165,8 @@ def watchdog_timeouts(node_name: str, values: dict[str, Any]) -> tuple[float, fl
     return values["start_timeout_s"], values["command_timeout_s"]
 
 
-def trajectory_config(values: dict[str, Any]) -> TrajectoryConfig:
-    names = [
-        "c_along_m",
-        "c_standoff_m",
-        "d_along_m",
-        "d_standoff_m",
-        "a_along_m",
-        "b_along_m",
-        "rest_s",
-        "cd_duration_s",
-        "da_duration_s",
-        "a_dwell_s",
-        "ab_duration_s",
-        "bc_duration_s",
-        "cycles",
-        "elbow",
-    ]
-    return TrajectoryConfig(**{name: values[name] for name in names})
+def trajectory_config(values: Mapping[str, Any]) -> TrajectoryConfig:
+    return from_values(TrajectoryConfig, values)
 
 
 FT_SENSOR = (
@@ -205,17 +190,10 @@ FT_SENSOR = (
 )
 
 
-def ft_pipeline_config(node_name: str, values: dict[str, Any]) -> FtPipelineConfig:
+def ft_pipeline_config(node_name: str, values: Mapping[str, Any]) -> FtPipelineConfig:
     return core_config(
         node_name,
-        lambda: FtPipelineConfig(
-            sample_rate_hz=values["ft_rate_hz"],
-            cutoff_hz=values["cutoff_hz"],
-            tare_samples=values["tare_samples"],
-            tool_mass_kg=values["tool_mass_kg"],
-            tool_com_in_sensor_m=tuple(values["tool_com_in_sensor_m"]),
-            temperature_coefficients_per_k=tuple(values["temperature_coefficients_per_k"]),
-        ),
+        lambda: from_values(FtPipelineConfig, values, sample_rate_hz=values["ft_rate_hz"]),
     )
 
 
@@ -282,23 +260,15 @@ PHASE_SUPERVISOR = (
 )
 
 
-def phase_config(node_name: str, values: dict[str, Any]) -> PhaseConfig:
+def phase_config(node_name: str, values: Mapping[str, Any]) -> PhaseConfig:
+    """The phase logic's thresholds; ``penetration_threshold_m = 0`` disables that test."""
     penetration = values["penetration_threshold_m"]
     return core_config(
         node_name,
-        lambda: PhaseConfig(
-            mode=values["mode"],
-            impact_force_threshold_n=values["impact_force_threshold_n"],
-            impact_debounce_samples=values["impact_debounce_samples"],
+        lambda: from_values(
+            PhaseConfig,
+            values,
             penetration_threshold_m=penetration if penetration > 0.0 else None,
-            contact_force_threshold_n=values["contact_force_threshold_n"],
-            contact_distance_m=values["contact_distance_m"],
-            normal_velocity_bound_mps=values["normal_velocity_bound_mps"],
-            dwell_s=values["dwell_s"],
-            constrained_on_arrival=values["constrained_on_arrival"],
-            hard_force_limit_n=values["hard_force_limit_n"],
-            sustained_force_limit_n=values["sustained_force_limit_n"],
-            sustained_force_window_s=values["sustained_force_window_s"],
         ),
     )
 
@@ -335,21 +305,10 @@ SURFACE_CONTROLLER = (
 )
 
 
-def control_gains(node_name: str, values: dict[str, Any]) -> ControlGains:
+def control_gains(node_name: str, values: Mapping[str, Any]) -> ControlGains:
     return core_config(
         node_name,
-        lambda: ControlGains(
-            lambda_p_per_s=tuple(values["lambda_p_per_s"]),
-            lambda_i_per_s2=tuple(values["lambda_i_per_s2"]),
-            f_v_nms_per_rad=tuple(values["f_v_nms_per_rad"]),
-            gamma=tuple(values["gamma"]),
-            lambda_tn_nm=values["lambda_tn_nm"],
-            boundary_layer_radps=values["boundary_layer_radps"],
-            beta_f=values["beta_f"],
-            f_nd_n=values["desired_force_n"],
-            torque_limit_nm=tuple(values["torque_limit_nm"]),
-            force_integral_limit_ns=values["force_integral_limit_ns"],
-        ),
+        lambda: from_values(ControlGains, values, f_nd_n=values["desired_force_n"]),
     )
 
 

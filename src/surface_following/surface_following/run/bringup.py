@@ -36,7 +36,8 @@ from surface_following.graph import conversions, dds_profile, topics
 from surface_following.graph.match_report import MatchReporter, MatchReports
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT
 from surface_following.params import settings
-from surface_following.params.parameters import ParameterError, ParameterSpec
+from surface_following.params.overrides import overrides_yaml, parse_override
+from surface_following.params.parameters import ParameterError
 from surface_following.run.isolation import claim_domain_id
 from surface_following.run.procstats import ProcHistory, mapped_shm, remove_unmapped
 from surface_following_core.phase import Phase
@@ -53,48 +54,8 @@ class BringupError(RuntimeError):
     """The graph could not be formed or a node failed."""
 
 
-def node_specs() -> dict[str, tuple[ParameterSpec, ...]]:
-    """Each node's own parameter table (the shared table goes to every node)."""
-    return settings.NODE_TABLES
-
-
 def default_params_file() -> Path:
     return Path(get_package_share_directory(PACKAGE)) / "config" / "paper.yaml"
-
-
-def parse_override(text: str) -> tuple[str, object]:
-    """``key:=value`` (ROS style) with a YAML value."""
-    if ":=" not in text:
-        raise ParameterError(f"override {text!r} must be written key:=value")
-    key, raw = text.split(":=", 1)
-    return key.strip(), yaml.safe_load(raw)
-
-
-def overrides_yaml(overrides: Sequence[str]) -> dict:
-    """Place each ``key:=value`` in the section of the node(s) that declare ``key``.
-
-    ``node.key:=value`` targets one node. Unknown keys fail here, before any node starts.
-    """
-    specs = node_specs()
-    shared = {spec.name for spec in settings.SHARED}
-    document: dict[str, dict] = {}
-    for text in overrides:
-        key, value = parse_override(text)
-        node, _, name = key.rpartition(".")
-        if node and node not in specs:
-            raise ParameterError(f"override {text!r}: no node named {node!r} in {list(NODES)}")
-        owners = (
-            [node]
-            if node
-            else [n for n, table in specs.items() if name in {s.name for s in table}]
-        )
-        if name in shared:
-            owners = [node] if node else ["/**"]
-        elif not owners or name not in {s.name for s in specs.get(owners[0], ())}:
-            raise ParameterError(f"override {text!r}: no node declares parameter {name!r}")
-        for owner in owners:
-            document.setdefault(owner, {"ros__parameters": {}})["ros__parameters"][name] = value
-    return document
 
 
 @dataclass

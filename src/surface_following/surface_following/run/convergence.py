@@ -37,8 +37,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from surface_following.params.overrides import parse_override
 from surface_following.params.parameters import ParameterError
-from surface_following.run.bringup import parse_override
 from surface_following_core.errors import SurfaceFollowingError
 
 #: Window after a cycle's first contact in which the impact peak is taken [s].

@@ -26,6 +26,7 @@ import yaml
 from surface_following import __version__
 from surface_following.graph import dds_profile, topics
 from surface_following.params import preflight
+from surface_following.params.overrides import overrides_yaml, parse_override
 from surface_following.params.parameters import ParameterError
 from surface_following.run import grid
 from surface_following.run.bringup import (
@@ -34,8 +35,6 @@ from surface_following.run.bringup import (
     default_params_file,
     executable,
     extra_subscribers,
-    overrides_yaml,
-    parse_override,
     run_graph,
 )
 from surface_following.run.inprocess import values_from_params_file

@@ -201,7 +201,7 @@ def _short(value: Any) -> str:
 
 def override_values(overrides: Iterable[str]) -> dict[str, Any]:
     """``key:=value`` texts (``node.key`` accepted, as ``-p``) -> ``{key: value}``."""
-    from surface_following.run.bringup import parse_override
+    from surface_following.params.overrides import parse_override
 
     return {key.rpartition(".")[2]: value for key, value in map(parse_override, overrides)}
 

@@ -1,6 +1,7 @@
 """The whole loop in one process, without ROS: the reference for the node graph.
 
-It calls the same core objects as the four nodes, with the same stamp contract
+It builds the same core objects as the four nodes, with their builders
+(:mod:`surface_following.params.cores`), and runs them with the same stamp contract
 (``surface_following.graph.lockstep``): the controller at step ``k`` uses the supervisor's answer
 and the filtered wrench of step ``k−1``, the F/T DSP rotates a sample with the joint state
 of the step it was taken in and compensates it with the temperature reading in force then.
@@ -15,18 +16,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from ament_index_python.packages import get_package_share_directory
 
-from surface_following.params import settings
-from surface_following.params.parameters import BUILTIN_PARAMETERS, ParameterError, ParameterSpec
-from surface_following.sim import description
-from surface_following.sim.plant import ArmPlant
+from surface_following.params import cores, merge
+from surface_following.params.parameters import ParameterSpec
 from surface_following_core.ft_pipeline import FtPipeline
 from surface_following_core.kinematics import sensor_rotation
 from surface_following_core.phase import Phase
-from surface_following_core.task import ServoController, Supervisor
-from surface_following_core.trajectory import CdabcTrajectory
 
 
 def default_values(*tables: tuple[ParameterSpec, ...]) -> dict[str, Any]:
@@ -40,26 +36,10 @@ def default_params_file() -> Path:
 
 
 def values_from_params_file(path: Path, overrides: dict[str, Any] | None = None) -> dict:
-    """Every node's parameter values from a ROS 2 parameter file, checked like the nodes do.
-
-    The ``/**`` section and each node's section are merged (the node names are those of
-    the graph); ``overrides`` replace values by key.
-    """
-    document = yaml.safe_load(Path(path).read_text()) or {}
-    values = default_values(*settings.ALL_TABLES)
-    specs = {spec.name: spec for table in settings.ALL_TABLES for spec in table}
-    for section in ("/**", *settings.NODE_NAMES):
-        for key, value in (document.get(section) or {}).get("ros__parameters", {}).items():
-            if key in BUILTIN_PARAMETERS:
-                continue
-            if key not in specs:
-                raise ParameterError(f"{path}: unknown parameter {key!r} in section {section}")
-            values[key] = specs[key].check(section, value)
-    for key, value in (overrides or {}).items():
-        if key not in specs:
-            raise ParameterError(f"unknown parameter override {key!r}")
-        values[key] = specs[key].check("override", value)
-    return values
+    """The whole graph's parameter values from a ROS 2 parameter file, merged and checked as
+    the nodes get them (:func:`surface_following.params.merge.graph_values`); ``overrides``
+    (``{key: value}``) are merged last, like ``bringup -p``."""
+    return merge.graph_values(Path(path), overrides)
 
 
 @dataclass
@@ -94,28 +74,13 @@ class RunLog:
 
 def run(values: dict[str, Any], max_steps: int | None = None) -> RunLog:
     """Simulate the graph's loop for the given parameter values (every table's keys)."""
-    name = "inprocess"
-    arm = description.arm()
-    wall = settings.nominal_wall(values)
-    timing = settings.timing(values)
-    trajectory_config = settings.trajectory_config(values)
-    q0 = tuple(float(v) for v in CdabcTrajectory(trajectory_config, arm, wall).sample(0.0).q)
-    plant = ArmPlant(
-        settings.plant_config(name, values, q0),
-        description.urdf_path(),
-        description.urdf_path("wall.urdf"),
-    )
-    pipeline = FtPipeline(settings.ft_pipeline_config(name, values))
-    supervisor = Supervisor(arm, wall, trajectory_config, settings.phase_config(name, values))
-    servo = ServoController(
-        arm,
-        wall,
-        trajectory_config,
-        settings.control_gains(name, values),
-        np.array(values["beta_0"]),
-        timing.servo_period_ns / 1e9,
-    )
-    last_step = round((servo.duration_s + values["tail_s"]) * 1e9) // timing.servo_period_ns
+    arm_sim = cores.build_arm_sim(values)
+    pipeline = FtPipeline(cores.build_ft_sensor(values).pipeline_config)
+    supervisor = cores.build_phase_supervisor(values).supervisor
+    servo = cores.build_surface_controller(values).servo
+    timing = arm_sim.timing
+    plant = arm_sim.plant()
+    last_step = arm_sim.last_step
     if max_steps is not None:
         last_step = min(last_step, max_steps)
     log = RunLog()

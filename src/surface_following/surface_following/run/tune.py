@@ -32,8 +32,8 @@ import numpy as np
 import yaml
 
 from surface_following.params import settings
+from surface_following.params.overrides import parse_override
 from surface_following.params.parameters import ParameterError
-from surface_following.run.bringup import parse_override
 from surface_following.run.inprocess import default_params_file, run, values_from_params_file
 from surface_following.sim import description
 from surface_following_core.constraint import constraint_state
@@ -616,18 +616,6 @@ def tune(
     return {**gains, "lambda_tn_nm": transition.lambda_tn_nm, **chosen_beta}, feasible
 
 
-def _override(text: str) -> tuple[str, Any]:
-    """``key:=value`` as the other tools read it, plus ``1e6`` as a float (YAML 1.1 reads
-    exponents without a dot as strings)."""
-    key, value = parse_override(text)
-    if isinstance(value, str):
-        try:
-            return key, float(value)
-        except ValueError:
-            return key, value
-    return key, value
-
-
 def main(args: list[str] | None = None) -> int:
     """``./sf tune [--params PATH] [-p KEY:=VALUE]... [--quick] [--write PATH] [--jobs N]``."""
     parser = argparse.ArgumentParser(prog="tune", description=__doc__.split("\n")[0])
@@ -648,7 +636,7 @@ def main(args: list[str] | None = None) -> int:
     if options.jobs < 1:
         parser.error(f"--jobs must be >= 1, got {options.jobs}")
     try:
-        overrides = dict(_override(text) for text in options.param)
+        overrides = dict(parse_override(text) for text in options.param)
         base = values_from_params_file(options.params or default_params_file(), overrides)
     except ParameterError as error:
         print(f"tune: {error}", file=sys.stderr)

@@ -13,6 +13,7 @@ from surface_following.params.parameters import (
     ParameterSpec,
     command_line_parameters,
     declare_parameters,
+    node_options,
 )
 
 SPECS = (
@@ -32,9 +33,12 @@ def context():
     rclpy.try_shutdown(context=context)
 
 
-def make_node(context, **overrides) -> Node:
+def make_node(context, argv: tuple[str, ...] = (), **overrides) -> Node:
+    """arm_sim with ``overrides`` as if from its parameter file, and its command line."""
+    options = node_options("arm_sim", ["arm_sim", *argv])
     parameters = [Parameter(name, value=value) for name, value in overrides.items()]
-    return Node("arm_sim", context=context, parameter_overrides=parameters)
+    options["parameter_overrides"] = [*parameters, *options["parameter_overrides"]]
+    return Node("arm_sim", context=context, **options)
 
 
 def test_defaults_are_declared_with_description_and_range(context) -> None:
@@ -90,7 +94,7 @@ def test_every_node_table_has_unique_names_and_documented_units() -> None:
             spec.check(name, spec.default)  # every default is within its own range
 
 
-def test_command_line_pairs_after_ros_args_are_read_as_yaml() -> None:
+def test_command_line_pairs_after_ros_args_for_this_node_are_read_as_yaml() -> None:
     argv = [
         "exe",
         "-p",
@@ -100,13 +104,40 @@ def test_command_line_pairs_after_ros_args_are_read_as_yaml() -> None:
         "zeta_mm:=2.5",
         "--param",
         "mode:=direct",
+        "-p",
+        "arm_sim:cycles:=2",
+        "-p",
+        "ft_sensor:cutoff_hz:=90.0",
+        "-p",
+        "contact_stiffness_n_per_m:=1e6",
     ]
-    assert command_line_parameters(argv) == {"zeta_mm": 2.5, "mode": "direct"}
+    assert command_line_parameters(argv, "arm_sim") == {
+        "zeta_mm": 2.5,
+        "mode": "direct",
+        "cycles": 2,
+        "contact_stiffness_n_per_m": 1e6,
+    }
 
 
 def test_command_line_override_beats_the_node_section_of_the_file(context) -> None:
-    node = make_node(context, zeta_mm=0.0)  # as if the YAML's arm_sim section set 0.0
-    values = declare_parameters(node, SPECS, argv=["arm_sim", "--ros-args", "-p", "zeta_mm:=5.0"])
+    node = make_node(context, ("--ros-args", "-p", "zeta_mm:=5.0"), zeta_mm=0.0)
+    values = declare_parameters(node, SPECS)
     assert values["zeta_mm"] == 5.0
     assert node.get_parameter("zeta_mm").value == 5.0
+    node.destroy_node()
+
+
+def test_an_unknown_key_on_the_command_line_stops_the_node(context) -> None:
+    node = make_node(context, ("--ros-args", "-p", "zeta:=5.0"))
+    with pytest.raises(ParameterError, match=r"unknown parameter\(s\) \['zeta'\]"):
+        declare_parameters(node, SPECS)
+    node.destroy_node()
+
+
+def test_declared_parameters_are_read_only_and_typed_as_their_spec(context) -> None:
+    node = make_node(context, cycles=5, gains=[1, 2])
+    declare_parameters(node, SPECS)
+    assert node.describe_parameter("cycles").read_only
+    assert node.get_parameter("gains").value == [1.0, 2.0]
+    assert node.get_parameter("gains").type_ == Parameter.Type.DOUBLE_ARRAY
     node.destroy_node()

@@ -1,15 +1,13 @@
-"""Preflight: the graph's whole configuration is merged like rcl and checked before any node."""
+"""Preflight: the whole configuration is checked as the nodes check it, before any starts."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-import rclpy
 import yaml
-from rclpy.node import Node
 
-from surface_following.params import preflight
+from surface_following.params import merge, preflight
 from surface_following.params.parameters import ParameterError
 from surface_following.run.bringup import default_params_file
 
@@ -36,76 +34,10 @@ def error_of(files: list[Path], overrides: list[str] = ()) -> str:
 
 def test_paper_configuration_passes_and_gives_every_node_its_file_values() -> None:
     preflight.check([PAPER])
-    values = preflight.resolve([PAPER])
+    values = merge.resolve([PAPER])
     assert set(values) == {"arm_sim", "ft_sensor", "phase_supervisor", "surface_controller"}
     assert values["surface_controller"]["desired_force_n"] == 45.0
     assert values["ft_sensor"]["temperature_coefficients_per_k"][2] == 0.03
-
-
-def test_a_later_file_replaces_an_earlier_files_key(tmp_path) -> None:
-    later = write(tmp_path, {"/**": section(desired_force_n=30.0)})
-    values = preflight.resolve([PAPER, later])
-    assert {v["desired_force_n"] for v in values.values()} == {30.0}
-
-
-def test_a_later_files_wildcard_beats_an_earlier_section_listed_before_it(tmp_path) -> None:
-    first = write(tmp_path, {"arm_sim": section(cycles=2)}, "first.yaml")
-    second = write(tmp_path, {"/**": section(cycles=5)}, "second.yaml")
-    values = preflight.resolve([first, second])
-    assert values["arm_sim"]["cycles"] == 5
-
-
-def test_a_node_section_listed_after_the_wildcard_keeps_winning_over_later_files(
-    tmp_path,
-) -> None:
-    # rcl keeps one list of sections in order of first appearance: /** comes first here
-    first = write(tmp_path, {"/**": section(cycles=5), "arm_sim": section(cycles=2)}, "a.yaml")
-    second = write(tmp_path, {"/**": section(cycles=9)}, "b.yaml")
-    message = error_of([first, second])
-    assert "'cycles' differs between nodes" in message
-    assert "'arm_sim': 2" in message
-    assert "'ft_sensor': 9" in message
-
-
-LAYERINGS = [
-    [{"arm_sim": section(cycles=2)}, {"/**": section(cycles=5)}],
-    [{"/**": section(cycles=5), "arm_sim": section(cycles=2)}, {"/**": section(cycles=9)}],
-    [{"/arm_sim": section(cycles=2)}, {"/**": section(cycles=5)}, {"arm_sim": section(cycles=7)}],
-    [{"arm_sim": section(zeta_mm=1.0), "/arm_sim": section(zeta_mm=2.0)}],
-]
-
-
-@pytest.mark.parametrize("documents", LAYERINGS)
-def test_merged_values_are_those_rclpy_gives_the_node(tmp_path, documents) -> None:
-    files = [write(tmp_path, d, f"{i}.yaml") for i, d in enumerate(documents)]
-    sections = preflight.merge([(preflight.read_document(f), str(f)) for f in files])
-    expected = preflight.node_values(sections)["arm_sim"]
-    args = ["--ros-args"]
-    for path in files:
-        args += ["--params-file", str(path)]
-    context = rclpy.Context()
-    rclpy.init(context=context, args=args)
-    try:
-        node = Node("arm_sim", context=context, start_parameter_services=False)
-        overrides = {name: p.value for name, p in node._parameter_overrides.items()}
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
-    assert overrides
-    for name, value in overrides.items():
-        assert expected[name] == value, name
-
-
-def test_overrides_win_over_the_files_and_go_to_the_declaring_node() -> None:
-    values = preflight.resolve([PAPER], ["zeta_mm:=2.5", "cycles:=1", "ft_sensor.cutoff_hz:=90"])
-    assert values["arm_sim"]["zeta_mm"] == 2.5
-    assert {v["cycles"] for v in values.values()} == {1}
-    assert values["ft_sensor"]["cutoff_hz"] == 90.0  # an int in YAML for a float parameter
-
-
-def test_a_leading_slash_in_a_node_section_names_the_same_node(tmp_path) -> None:
-    extra = write(tmp_path, {"/arm_sim": section(zeta_mm=5.0)})
-    assert preflight.resolve([PAPER, extra])["arm_sim"]["zeta_mm"] == 5.0
 
 
 def test_zero_desired_force_names_key_value_and_range() -> None:
@@ -176,6 +108,17 @@ def test_shared_values_the_nodes_disagree_on_are_refused() -> None:
 def test_plant_and_clock_inconsistencies_are_found() -> None:
     assert "servo Nyquist" in error_of([PAPER], ["velocity_filter_cutoff_hz:=900.0"])
     assert "clock_rate_hz=300.0 must divide" in error_of([PAPER], ["clock_rate_hz:=300.0"])
+
+
+def test_a_watchdog_shorter_than_two_retransmissions_is_found_before_arm_sim_starts() -> None:
+    message = error_of([PAPER], ["command_timeout_s:=1.5"])
+    assert "node 'arm_sim': command_timeout_s=1.5 must be at least 2 x" in message
+
+
+def test_the_supervisors_force_thresholds_out_of_order_are_found() -> None:
+    message = error_of([PAPER], ["sustained_force_limit_n:=140.0"])
+    assert "node 'phase_supervisor'" in message
+    assert "hard_force_limit_n (130.0) must exceed" in message
 
 
 def test_a_builtin_parameter_of_the_wrong_type_is_refused(tmp_path) -> None:
