@@ -259,13 +259,26 @@ def run_replay(arguments: list[str], capsys: pytest.CaptureFixture[str]) -> tupl
 def test_a_missing_bag_is_named(tmp_path, capsys) -> None:
     code, err = run_replay([str(tmp_path / "nope")], capsys)
     assert code == 2
-    assert err == f"replay: error: bag {tmp_path / 'nope'} does not exist\n"
+    assert err == f"replay: error: bag {tmp_path / 'nope'}: no such file or directory\n"
 
 
 def test_a_directory_without_metadata_is_not_a_bag(tmp_path, capsys) -> None:
     code, err = run_replay([str(tmp_path)], capsys)
     assert code == 2
-    assert "is not a rosbag2 bag: it has no metadata.yaml" in err
+    assert f"{tmp_path} is not a rosbag2 bag: metadata.yaml is missing" in err
+
+
+def test_a_bare_mcap_file_opens_with_the_topics_of_its_bag_directory(small_bag) -> None:
+    (mcap_file,) = small_bag.glob("*.mcap")
+    bag, topics = replay.open_bag(small_bag)
+    bare, bare_topics = replay.open_bag(mcap_file)
+    try:
+        assert bare_topics == topics
+        assert topics[POINTS].message_count == 20
+        assert [m.data for m in bare.messages()] == [m.data for m in bag.messages()]
+    finally:
+        bag.close()
+        bare.close()
 
 
 def test_an_unknown_topic_lists_the_bag_topics(small_bag, capsys) -> None:

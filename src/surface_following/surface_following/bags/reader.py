@@ -145,6 +145,8 @@ class Bag:
         missing = sorted(wanted - set(self.topics))
         if missing:
             raise MissingTopicError(f"{self.path}: no topic {missing} in the bag")
+        if not wanted:  # (rosbags reads every connection when given none)
+            return
         if self._salvaged is not None:
             yield from (m for m in self._salvaged if m.topic in wanted)
             return

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 from pathlib import Path
@@ -260,6 +261,26 @@ def test_a_bag_without_metadata_is_truncated_and_loads_with_the_sidecar(tmp_path
     loaded = load_run(bag, accept_truncated=True)
     assert loaded.truncated
     assert loaded.params_source == "params.yaml"
+    assert loaded.joint_states.stamp_ns.size == sb.STEPS
+
+
+def test_a_killed_recording_carries_its_parameters_in_the_mcap_file(tmp_path, bag) -> None:
+    """No metadata.yaml, no sidecar: the custom_data the writer put into the MCAP file."""
+    killed = tmp_path / "killed"
+    writer = bags.BagWriter(killed, custom_data={bags.PARAMS_KEY: json.dumps(sb.PARAMS)}).open()
+    with bags.open_bag(bag) as source:
+        ids = {
+            name: writer.add_topic(bags.TopicSpec(name, topic.msgtype))
+            for name, topic in source.topics.items()
+        }
+        writer.write_many((ids[m.topic], m.stamp_ns, m.data) for m in source.messages())
+    writer.flush()
+    writer.abort()
+    assert not (killed / "metadata.yaml").exists()
+    loaded = load_run(killed, accept_truncated=True)
+    assert loaded.truncated
+    assert loaded.params_source == "custom_data"
+    assert loaded.zeta_mm == sb.PARAMS["zeta_mm"]
     assert loaded.joint_states.stamp_ns.size == sb.STEPS
 
 

@@ -29,8 +29,8 @@ from rosbags.interfaces import (
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from surface_following.cli import bag as bag_cli
 from surface_following import bags
+from surface_following.cli import bag as bag_cli
 
 INFINITE = QosTime(9223372036, 854775807)
 # What Jazzy's rclpy reports for the graph's publishers (history/depth are not advertised).
