@@ -37,6 +37,10 @@ Exit codes: 0 done, 1 timed out waiting (subscribers, the followed topic), 2 bad
 a bag, a truncated bag — ``bag repair`` rebuilds it —, ``metadata.yaml`` disagreeing with
 the MCAP file, a message type that is not installed, unknown topic, malformed
 ``--remap``), 130 interrupted. Errors are one ``replay: error:`` line.
+
+The bag is read with the one reader (``bags.open_bag``). This module is ~630 lines: the
+three parts of one tool (the bag's topics and QoS, the publishing node with its pacing,
+the command line) read best together and none is long.
 """
 
 from __future__ import annotations
