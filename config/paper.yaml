@@ -14,6 +14,7 @@
     ft_rate_hz: 3000.0
     temperature_rate_hz: 10.0
     mode: transition            # transition | direct (the paper's baseline)
+    pacing: lockstep            # lockstep | wall (free-running on wall time: docs/hardware.md)
     wall_d_m: 0.55              # nominal wall, d of Fig. 2
     wall_alpha_deg: 0.0         # alpha of Fig. 2
     desired_force_n: 45.0

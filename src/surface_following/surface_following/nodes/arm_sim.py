@@ -43,6 +43,7 @@ from types import FrameType
 import numpy as np
 import rclpy.signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -61,11 +62,13 @@ from surface_following.sim.actuator_safety import (
     SafetyCounters,
     SafetyReport,
 )
+from surface_following.sim.deadline import CommandDeadline
 from surface_following.sim.plant import StepResult
 
 MATCH_SETTLE_POLLS = 10  # x 50 ms
 LATCHED_ACK_WAIT = Duration(seconds=1.0)  # at start, for the safety topic's 'waiting'
 WAIT_LOG_PERIOD_S = 5.0  # started by hand: what the start still waits for, this often
+LATENCY_WINDOW_STEPS = 1000  # free-running: commands this many steps late still timed
 RETRANSMIT_CHECK_S = 0.1  # wall-time poll of the retransmission and the watchdog [s]
 WATCHDOG_MAX_POLL_GAP_S = 0.5  # a longer gap between polls is a stall of arm_sim itself
 REJECT_LOG_PERIOD_S = 1.0  # at most one log line per rejection reason and second (wall)
@@ -101,6 +104,10 @@ class ArmSimNode(Node):
         self._command_timeout_s = core.command_timeout_s
         self._watchdog = CommandWatchdog(WATCHDOG_MAX_POLL_GAP_S)
         self._brake_max_steps = core.brake_max_steps
+        self._deadline = core.deadline  # None: lockstep
+        self._arrived: dict[int, np.ndarray] = {}  # wall: the awaited step's command
+        self._sent_at: dict[int, float] = {}  # wall: stamp → when its state was published
+        self.latencies_s: list[float] = []  # wall: command arrival − its state's publication
         self._brake_steps = 0
         self._brake_exit_code = 0
         self._safety = SafetyCounters()
@@ -162,10 +169,21 @@ class ArmSimNode(Node):
         self._watchdog.restart(time.monotonic(), self._start_timeout_s)
         self._advance(self._plant.initial_result())
         self._wall_timer = self.create_timer(RETRANSMIT_CHECK_S, self._on_wall_timer)
+        if self._deadline is not None:
+            self._safety.deadline = self._deadline.counters
+            self._period_s = self._timing.servo_period_ns / 1e9
+            self._last_tick_at = time.monotonic()
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(self._period_s, self._on_tick, clock=steady)
 
     def _advance(self, result: StepResult) -> None:
         self._recent = [*self._recent[-1:], result]
         self._published_at = time.monotonic()
+        if self._deadline is not None:  # a late command's latency is measured too
+            self._sent_at[result.time_ns] = self._published_at
+            self._sent_at.pop(
+                result.time_ns - LATENCY_WINDOW_STEPS * self._timing.servo_period_ns, None
+            )
         self._publish(result)
         self._report_safety()
 
@@ -175,7 +193,7 @@ class ArmSimNode(Node):
             return
         if self._watchdog.waited_too_long(time.monotonic()):
             self._trip_watchdog()
-        else:
+        elif self._deadline is None:  # free-running: time does not wait, nothing to repeat
             self._retransmit_if_stalled()
 
     def _trip_watchdog(self) -> None:
@@ -248,9 +266,29 @@ class ArmSimNode(Node):
         for result in self._recent:
             self._publish(result)
 
+    def _on_tick(self) -> None:
+        """Free-running: one servo step per tick of the steady clock, with the step's command
+        if it came before the tick (a tick itself late by over a period is an overrun)."""
+        if self._safety.state != "running":
+            return
+        now = time.monotonic()
+        self._deadline.tick(now - self._last_tick_at > 1.5 * self._period_s)
+        self._last_tick_at = now
+        torque = self._arrived.pop(self._timing.step_stamp(self._step), None)
+        _, applied = self._deadline.at_tick(torque)
+        self._arrived.clear()  # anything for an earlier step is late (counted on arrival)
+        if self._step >= self._last_step:
+            self._complete()
+            return
+        self._step += 1
+        self._advance(self._plant.step(self._plant.safe_torque() if applied is None else applied))
+
     def _on_command(self, message: JointState) -> None:
         if self._safety.state != "running":
             return  # not started, braking or over
+        if self._deadline is not None:
+            self._on_command_free_running(message)
+            return
         check = actuator_safety.check_command(
             message.name,
             message.effort,
@@ -268,6 +306,21 @@ class ArmSimNode(Node):
         self._step += 1
         self._advance(self._plant.step(torque))
 
+    def _on_command_free_running(self, message: JointState) -> None:
+        """Keep the command for its step's tick; one for a step already taken is late."""
+        now = time.monotonic()
+        stamp_ns = conversions.from_time(message.header.stamp)
+        if (sent := self._sent_at.get(stamp_ns)) is not None:
+            self.latencies_s.append(now - sent)
+        awaited = self._timing.step_stamp(self._step)
+        check = actuator_safety.check_command(message.name, message.effort, stamp_ns, awaited)
+        if check.stale:
+            self._deadline.late()
+            return
+        torque = check.torque_nm if check.accepted else self._reject(check)
+        self._watchdog.restart(now, self._command_timeout_s)
+        self._arrived[stamp_ns] = torque
+
     def _reject(self, check: CommandCheck) -> np.ndarray:
         """Count and (rate-limited) log a rejected command; return the safe torque."""
         torque = self._plant.safe_torque()
@@ -282,6 +335,8 @@ class ArmSimNode(Node):
 
     def _complete(self) -> None:
         self.get_logger().info(f"scenario complete after {self._step} steps")
+        if self._deadline is not None:
+            self.get_logger().info(free_running_summary(self._deadline, self.latencies_s))
         self._safety.state = "done"
         self._report_safety()
         self.done = True
@@ -318,6 +373,18 @@ class ArmSimNode(Node):
         step = stamp // self._timing.servo_period_ns
         if step % self._clock_every_steps == 0 or step == self._last_step:
             self._clock_publisher.publish(conversions.clock(stamp))
+
+
+def free_running_summary(deadline: CommandDeadline, latencies_s: list[float]) -> str:
+    """One log line: the deadline counters and the command latency percentiles [µs]."""
+    counts = ", ".join(f"{key} {value}" for key, value in deadline.counters.key_values())
+    if not latencies_s:
+        return f"free-running: {counts}; no command latency measured"
+    p50, p99, top = np.percentile(np.array(latencies_s) * 1e6, [50, 99, 100])
+    return (
+        f"free-running: {counts}; command latency p50 {p50:.0f} us, p99 {p99:.0f} us, "
+        f"max {top:.0f} us over {len(latencies_s)} commands"
+    )
 
 
 def safety_message(

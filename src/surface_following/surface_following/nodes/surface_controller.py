@@ -26,6 +26,15 @@ from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.errors import SurfaceFollowingError
 from surface_following_core.phase import Phase
 
+# Free-running: the step's status and wrench are older than max_input_age_steps.
+STALE = conversions.SupervisorStatus(
+    stamp_ns=-1,
+    phase=Phase.SAFE_STOP,
+    reason="stale inputs",
+    wall_shift_m=0.0,
+    impact_stamp_ns=None,
+)
+
 
 class SurfaceControllerNode(Node):
     """Converts the step's inputs, calls the core's servo controller, publishes the torque."""
@@ -36,6 +45,8 @@ class SurfaceControllerNode(Node):
         core = cores.build_surface_controller(values, self.get_name())
         self._timing = core.timing
         self._servo = core.servo
+        self._max_age_ns = core.max_input_age_ns  # None: lockstep
+        self.free_running = {"older_inputs": 0, "stale_braked": 0, "skipped": 0}
         self._joints: StampStore[conversions.JointSample] = StampStore()
         self._statuses: StampStore[conversions.SupervisorStatus] = StampStore()
         self._wrenches: StampStore[np.ndarray] = StampStore()
@@ -71,18 +82,28 @@ class SurfaceControllerNode(Node):
         self._try_step()
 
     def _try_step(self) -> None:
-        """Run every step whose inputs (by the stamp contract) have all arrived."""
+        """Run every step whose inputs (by the stamp contract) have all arrived; free-running,
+        only the newest joint state's step, on the latest inputs that are not stale."""
+        if self._max_age_ns is not None and (stamps := self._joints.stamps()):
+            newest = max(self._next_ns, stamps[-1])
+            self.free_running["skipped"] += (
+                newest - self._next_ns
+            ) // self._timing.servo_period_ns
+            self._next_ns = newest
         while (inputs := self._inputs(self._next_ns)) is not None:
             joints, status, force = inputs
             out = self._step(joints, status, force)
             self._publish(joints.stamp_ns, out)
             self._next_ns += self._timing.servo_period_ns
+            keep_from = joints.stamp_ns - (self._max_age_ns or 0)
             for store in (self._joints, self._statuses, self._wrenches):
-                store.drop_before(joints.stamp_ns)
+                store.drop_before(keep_from)
 
     def _step(self, joints, status, force):
         """The core's step; a core error or a fault the core latched means braking for good."""
         q, qd = joints.position, joints.velocity
+        if status is STALE:  # free-running without fresh inputs: brake this step
+            return self._servo.step(joints.stamp_ns, q, qd, Phase.SAFE_STOP, force)
         try:
             out = self._servo.step(
                 joints.stamp_ns,
@@ -108,9 +129,23 @@ class SurfaceControllerNode(Node):
         if previous is None:
             return joints, None, np.zeros(3)
         status, wrench = self._statuses.get(previous), self._wrenches.get(previous)
-        if status is None or wrench is None:
-            return None
-        return joints, status, wrench[:3]
+        if status is not None and wrench is not None:
+            return joints, status, wrench[:3]
+        if self._max_age_ns is None:
+            return None  # lockstep: wait for them
+        status_at = self._statuses.latest(previous, self._max_age_ns)
+        wrench_at = self._wrenches.latest(previous, self._max_age_ns)
+        if status_at is None or wrench_at is None:
+            self.free_running["stale_braked"] += 1
+            return joints, STALE, np.zeros(3)
+        self.free_running["older_inputs"] += 1
+        return joints, status_at[1], wrench_at[1][:3]
+
+    def destroy_node(self) -> None:
+        if self._max_age_ns is not None:
+            counts = ", ".join(f"{key} {value}" for key, value in self.free_running.items())
+            self.get_logger().info(f"free-running: steps with {counts}")
+        super().destroy_node()
 
     def _publish(self, stamp_ns: int, out) -> None:
         self._command.publish(conversions.joint_state(stamp_ns, out.q_d, out.qd_d, out.tau_nm))

@@ -20,6 +20,7 @@ from surface_following.graph.lockstep import LockstepTiming
 from surface_following.params import settings
 from surface_following.params.parameters import ParameterError
 from surface_following.sim import description
+from surface_following.sim.deadline import CommandDeadline
 from surface_following_core.ft_pipeline import FtPipelineConfig
 from surface_following_core.task import ServoController, Supervisor
 from surface_following_core.trajectory import CdabcTrajectory
@@ -65,6 +66,8 @@ class ArmSimCore:
         clock_every_steps: servo steps per ``/clock`` message.
         start_timeout_s, command_timeout_s: watchdog bounds (wall time) [s].
         brake_max_steps: longest brake free-run, in servo steps (>= 1).
+        deadline: with ``pacing: wall``, the drives' rule for a missed command (a new one
+            per run: it counts); None in lockstep.
     """
 
     timing: LockstepTiming
@@ -75,6 +78,7 @@ class ArmSimCore:
     start_timeout_s: float
     command_timeout_s: float
     brake_max_steps: int
+    deadline: CommandDeadline | None = None
 
     def plant(self) -> ArmPlant:
         """A new pybullet plant of :attr:`plant_config` (the caller closes it)."""
@@ -103,6 +107,7 @@ def build_arm_sim(values: Mapping[str, Any], node: str = "arm_sim") -> ArmSimCor
         start_timeout_s=start_timeout_s,
         command_timeout_s=command_timeout_s,
         brake_max_steps=max(1, round(values["brake_max_s"] * 1e9) // period_ns),
+        deadline=CommandDeadline(values["max_held_steps"]) if values["pacing"] == "wall" else None,
     )
 
 
@@ -146,10 +151,13 @@ def build_phase_supervisor(
 
 @dataclass(frozen=True)
 class SurfaceControllerCore:
-    """surface_controller's timing and a new servo controller (stateful: one per run)."""
+    """surface_controller's timing and a new servo controller (stateful: one per run);
+    ``max_input_age_ns``: with ``pacing: wall``, how much older than the step the status and
+    wrench may be (None in lockstep: they must be the previous step's)."""
 
     timing: LockstepTiming
     servo: ServoController
+    max_input_age_ns: int | None = None
 
 
 def build_surface_controller(
@@ -169,7 +177,8 @@ def build_surface_controller(
             servo_period_s=lockstep.servo_period_ns / 1e9,
         ),
     )
-    return SurfaceControllerCore(lockstep, servo)
+    age_ns = values["max_input_age_steps"] * lockstep.servo_period_ns
+    return SurfaceControllerCore(lockstep, servo, age_ns if values["pacing"] == "wall" else None)
 
 
 # Each node's builder, by node name.

@@ -49,6 +49,14 @@ SHARED = (
         1000.0,
     ),
     S("mode", "transition", "Contact transition strategy.", choices=("transition", "direct")),
+    S(
+        "pacing",
+        "lockstep",
+        "lockstep: every node waits for its inputs by stamp (deterministic); wall: arm_sim "
+        "steps on wall time at the servo rate and the controller takes its latest inputs "
+        "(docs/hardware.md).",
+        choices=("lockstep", "wall"),
+    ),
     S("wall_d_m", 0.55, "Nominal wall position on the x axis, d of Fig. 2 [m].", 0.05, 2.0),
     S(
         "wall_alpha_deg",
@@ -302,6 +310,14 @@ SURFACE_CONTROLLER = (
         1000.0,
     ),
     S("torque_limit_nm", [245.0, 40.0], "Motor torque limits [N·m].", 0.1, 1000.0),
+    S(
+        "max_input_age_steps",
+        5,
+        "pacing wall: the supervisor status and wrench may be this many servo steps older "
+        "than the step's own inputs; older ones are stale and the controller brakes.",
+        1,
+        1000,
+    ),
 )
 
 
@@ -421,6 +437,14 @@ ARM_SIM = (
         "lockstep goes by message stamps, so /clock needs no servo rate).",
         1.0,
         10000.0,
+    ),
+    S(
+        "max_held_steps",
+        3,
+        "pacing wall: a command that misses its step's deadline is replaced by the last one "
+        "for at most this many steps in a row, then the drives brake.",
+        0,
+        1000,
     ),
     S(
         "start_when_matched",

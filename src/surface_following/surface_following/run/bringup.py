@@ -298,6 +298,22 @@ def run_graph(
             shm_seen |= seen
 
 
+def add_pacing_option(parser: argparse.ArgumentParser) -> None:
+    """``--pacing {lockstep,wall}``, shared by bringup and experiment."""
+    parser.add_argument(
+        "--pacing",
+        choices=("lockstep", "wall"),
+        default=None,
+        help="wall: arm_sim steps on wall time at the servo rate, commands have deadlines "
+        "(docs/hardware.md); default: the parameter files' pacing (lockstep)",
+    )
+
+
+def pacing_overrides(pacing: str | None) -> list[str]:
+    """The ``-p`` override a ``--pacing`` option stands for (none if not given)."""
+    return [] if pacing is None else [f"pacing:={pacing}"]
+
+
 def parse_prefixes(texts: Sequence[str], composed: bool = False) -> dict[str, list[str]]:
     """``NODE=COMMAND`` texts as node → command words (COMMAND split as a shell would)."""
     known = ("container",) if composed else NODES
@@ -365,7 +381,9 @@ def main(args: list[str] | None = None) -> int:
         metavar="NODE=COMMAND",
         help="start NODE through COMMAND, e.g. arm_sim='ip netns exec arm' (docs/hardware.md)",
     )
+    add_pacing_option(parser)
     options = parser.parse_args(args)
+    options.param += pacing_overrides(options.pacing)
     try:
         params = options.params_file or default_params_file()
         if not params.is_file():

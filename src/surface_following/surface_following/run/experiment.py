@@ -32,9 +32,11 @@ from surface_following.run import grid
 from surface_following.run.bringup import (
     BringupError,
     Child,
+    add_pacing_option,
     default_params_file,
     executable,
     extra_subscribers,
+    pacing_overrides,
     run_graph,
 )
 from surface_following.run.inprocess import values_from_params_file
@@ -180,6 +182,7 @@ def main(args: list[str] | None = None) -> int:
         help="override a parameter in every run (e.g. da_duration_s:=0.4, restitution:=0.3)",
     )
     parser.add_argument("--no-report", action="store_true", help="skip the report")
+    add_pacing_option(parser)
     parser.add_argument(
         "--composed",
         action="store_true",
@@ -214,6 +217,7 @@ def main(args: list[str] | None = None) -> int:
         help="with --grid: run the cases a previous run recorded as failed again",
     )
     options = parser.parse_args(args)
+    options.param += pacing_overrides(options.pacing)
     if options.cycles < 1:
         parser.error(f"--cycles must be >= 1, got {options.cycles}")
     if not options.grid:

@@ -19,7 +19,7 @@ import numpy as np
 from ament_index_python.packages import get_package_share_directory
 
 from surface_following.params import cores, merge
-from surface_following.params.parameters import ParameterSpec
+from surface_following.params.parameters import ParameterError, ParameterSpec
 from surface_following_core.ft_pipeline import FtPipeline
 from surface_following_core.kinematics import sensor_rotation
 from surface_following_core.phase import Phase
@@ -73,7 +73,15 @@ class RunLog:
 
 
 def run(values: dict[str, Any], max_steps: int | None = None) -> RunLog:
-    """Simulate the graph's loop for the given parameter values (every table's keys)."""
+    """Simulate the graph's loop for the given parameter values (every table's keys).
+
+    Always in lockstep: ``pacing: wall`` depends on the machine's timing, which one process
+    does not have (ParameterError)."""
+    if values.get("pacing", "lockstep") != "lockstep":
+        raise ParameterError(
+            f"pacing={values['pacing']!r}: the in-process engine runs the lockstep only "
+            "(free-running needs the graph: ./sf bringup --pacing wall)"
+        )
     arm_sim = cores.build_arm_sim(values)
     pipeline = FtPipeline(cores.build_ft_sensor(values).pipeline_config)
     supervisor = cores.build_phase_supervisor(values).supervisor

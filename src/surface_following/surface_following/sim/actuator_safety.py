@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surface_following.sim.deadline import DeadlineCounters
 from surface_following_core import control
 from surface_following_core.names import JOINT_NAMES
 
@@ -188,6 +189,7 @@ class SafetyCounters:
     watchdog_trips: int = 0
     stale_commands: int = 0
     brake_steps: int = 0
+    deadline: DeadlineCounters | None = None  # free-running pacing only
 
     def __post_init__(self) -> None:
         self.rejected = dict.fromkeys(REJECT_REASONS, 0)
@@ -203,6 +205,8 @@ class SafetyCounters:
             ("watchdog_trips", str(self.watchdog_trips)),
             ("brake_steps", str(self.brake_steps)),
         ]
+        if self.deadline is not None:
+            pairs += self.deadline.key_values()
         return pairs
 
     @property

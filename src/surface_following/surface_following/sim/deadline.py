@@ -39,6 +39,8 @@ class DeadlineCounters:
     held_steps: int = 0  # of those, steps that held the last command
     braked_steps: int = 0  # of those, steps that braked
     late_commands: int = 0  # commands that arrived after their tick (dropped)
+    ticks: int = 0  # servo ticks of the run
+    tick_overruns: int = 0  # ticks that came over 1.5 periods after the previous one
 
     def key_values(self) -> list[tuple[str, str]]:
         return [(name, str(value)) for name, value in vars(self).items()]
@@ -70,6 +72,11 @@ class CommandDeadline:
             return Applied.HELD, self._last
         self.counters.braked_steps += 1
         return Applied.BRAKE, None
+
+    def tick(self, overrun: bool) -> None:
+        """A servo tick happened; ``overrun``: the simulator itself was late for it."""
+        self.counters.ticks += 1
+        self.counters.tick_overruns += int(overrun)
 
     def late(self) -> None:
         """A command arrived after its step's tick."""

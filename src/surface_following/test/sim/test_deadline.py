@@ -57,7 +57,16 @@ def test_late_commands_are_counted_and_published_with_the_misses() -> None:
         "held_steps": "0",
         "braked_steps": "1",
         "late_commands": "1",
+        "ticks": "0",
+        "tick_overruns": "0",
     }
+
+
+def test_ticks_and_the_simulators_own_overruns_are_counted() -> None:
+    deadline = CommandDeadline(max_held_steps=1)
+    for overrun in (False, True, False):
+        deadline.tick(overrun)
+    assert (deadline.counters.ticks, deadline.counters.tick_overruns) == (3, 1)
 
 
 def test_a_held_command_is_a_copy_the_caller_cannot_change() -> None:
