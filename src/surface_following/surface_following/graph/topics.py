@@ -107,9 +107,18 @@ def create_publisher(node: Node, name: str) -> Publisher:
     return node.create_publisher(message_type(name), name, profile(name))
 
 
-def create_subscription(node: Node, name: str, callback: Callable[[Any], None]) -> Subscription:
-    """A subscription of ``node`` to topic ``name`` with the contract's type and QoS."""
-    return node.create_subscription(message_type(name), name, callback, profile(name))
+def create_subscription(
+    node: Node, name: str, callback: Callable[[Any], None], latest_only: bool = False
+) -> Subscription:
+    """A subscription of ``node`` to topic ``name`` with the contract's type and QoS;
+    ``latest_only`` keeps only the newest message (depth 1: free-running, where a reader
+    that fell behind must skip to the present, not work through a backlog)."""
+    qos = profile(name)
+    if latest_only:
+        qos = QoSProfile(
+            history=qos.history, depth=1, reliability=qos.reliability, durability=qos.durability
+        )
+    return node.create_subscription(message_type(name), name, callback, qos)
 
 
 # topic -> (publishers, subscribers) the four nodes need matched before a run may start

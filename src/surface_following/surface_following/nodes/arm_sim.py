@@ -37,13 +37,14 @@ Safety (the drives' side; :mod:`surface_following.sim.actuator_safety`, README '
 from __future__ import annotations
 
 import signal
+import sys
+import threading
 import time
 from types import FrameType
 
 import numpy as np
 import rclpy.signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -68,6 +69,7 @@ from surface_following.sim.plant import StepResult
 MATCH_SETTLE_POLLS = 10  # x 50 ms
 LATCHED_ACK_WAIT = Duration(seconds=1.0)  # at start, for the safety topic's 'waiting'
 WAIT_LOG_PERIOD_S = 5.0  # started by hand: what the start still waits for, this often
+GIL_SWITCH_INTERVAL_S = 0.0002  # free-running only (Python's default: 0.005 s)
 LATENCY_WINDOW_STEPS = 1000  # free-running: commands this many steps late still timed
 RETRANSMIT_CHECK_S = 0.1  # wall-time poll of the retransmission and the watchdog [s]
 WATCHDOG_MAX_POLL_GAP_S = 0.5  # a longer gap between polls is a stall of arm_sim itself
@@ -105,6 +107,7 @@ class ArmSimNode(Node):
         self._watchdog = CommandWatchdog(WATCHDOG_MAX_POLL_GAP_S)
         self._brake_max_steps = core.brake_max_steps
         self._deadline = core.deadline  # None: lockstep
+        self._lock = threading.RLock()  # free-running: the tick thread and the callbacks
         self._arrived: dict[int, np.ndarray] = {}  # wall: the awaited step's command
         self._sent_at: dict[int, float] = {}  # wall: stamp → when its state was published
         self.latencies_s: list[float] = []  # wall: command arrival − its state's publication
@@ -125,7 +128,9 @@ class ArmSimNode(Node):
         self._contact = topics.create_publisher(self, topics.TRUE_CONTACT)
         self._tip = topics.create_publisher(self, topics.TRUE_TIP)
         self._safety_publisher = topics.create_publisher(self, topics.ARM_SAFETY)
-        topics.create_subscription(self, topics.JOINT_COMMANDS, self._on_command)
+        topics.create_subscription(
+            self, topics.JOINT_COMMANDS, self._on_command, latest_only=self._deadline is not None
+        )
         self.create_service(Trigger, topics.START_SERVICE, self._on_start)
         # started by hand: the other nodes' reports say when every lockstep pair matched
         self._reports = MatchReports(self) if self._start_when_matched else None
@@ -172,9 +177,9 @@ class ArmSimNode(Node):
         if self._deadline is not None:
             self._safety.deadline = self._deadline.counters
             self._period_s = self._timing.servo_period_ns / 1e9
-            self._last_tick_at = time.monotonic()
-            steady = Clock(clock_type=ClockType.STEADY_TIME)
-            self.create_timer(self._period_s, self._on_tick, clock=steady)
+            # the executor's callbacks hold the GIL at most this long before the ticks run
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+            threading.Thread(target=self._tick_loop, name="servo ticks", daemon=True).start()
 
     def _advance(self, result: StepResult) -> None:
         self._recent = [*self._recent[-1:], result]
@@ -189,12 +194,13 @@ class ArmSimNode(Node):
 
     def _on_wall_timer(self) -> None:
         """While waiting for a command: the watchdog, then the retransmission."""
-        if self._safety.state != "running":
-            return
-        if self._watchdog.waited_too_long(time.monotonic()):
-            self._trip_watchdog()
-        elif self._deadline is None:  # free-running: time does not wait, nothing to repeat
-            self._retransmit_if_stalled()
+        with self._lock:
+            if self._safety.state != "running":
+                return
+            if self._watchdog.waited_too_long(time.monotonic()):
+                self._trip_watchdog()
+            elif self._deadline is None:  # free-running: time does not wait, nothing to repeat
+                self._retransmit_if_stalled()
 
     def _trip_watchdog(self) -> None:
         self._safety.watchdog_trips += 1
@@ -209,12 +215,13 @@ class ArmSimNode(Node):
 
     def request_stop(self, reason: str) -> None:
         """Stop on request (a signal): brake first if a run is under way, then exit."""
-        if self._safety.state == "running":
-            self.get_logger().warn(f"{reason}: braking before exit")
-            self._start_brake(self.exit_code)
-        elif self._safety.state != "braking":
-            self.get_logger().info(f"{reason}: exiting")
-            self.done = True
+        with self._lock:
+            if self._safety.state == "running":
+                self.get_logger().warn(f"{reason}: braking before exit")
+                self._start_brake(self.exit_code)
+            elif self._safety.state != "braking":
+                self.get_logger().info(f"{reason}: exiting")
+                self.done = True
 
     def _start_brake(self, exit_code: int) -> None:
         self._safety.state = "braking"
@@ -266,14 +273,25 @@ class ArmSimNode(Node):
         for result in self._recent:
             self._publish(result)
 
-    def _on_tick(self) -> None:
-        """Free-running: one servo step per tick of the steady clock, with the step's command
-        if it came before the tick (a tick itself late by over a period is an overrun)."""
-        if self._safety.state != "running":
-            return
-        now = time.monotonic()
-        self._deadline.tick(now - self._last_tick_at > 1.5 * self._period_s)
-        self._last_tick_at = now
+    def _tick_loop(self) -> None:
+        """Free-running: the drives' own loop on the steady clock, a thread as a real
+        driver's hardware loop is. One servo step per period; a tick more than a period late
+        is an overrun and the schedule restarts from it (no burst of steps to catch up)."""
+        next_tick = time.monotonic() + self._period_s
+        while True:
+            if (delay := next_tick - time.monotonic()) > 0:
+                time.sleep(delay)
+            with self._lock:
+                if self._safety.state != "running":
+                    return
+                now = time.monotonic()
+                overrun = now - next_tick > self._period_s
+                self._on_tick(overrun)
+            next_tick = (now if overrun else next_tick) + self._period_s
+
+    def _on_tick(self, overrun: bool) -> None:
+        """One free-running step, with the step's command if it came before the tick."""
+        self._deadline.tick(overrun)
         torque = self._arrived.pop(self._timing.step_stamp(self._step), None)
         _, applied = self._deadline.at_tick(torque)
         self._arrived.clear()  # anything for an earlier step is late (counted on arrival)
@@ -308,6 +326,10 @@ class ArmSimNode(Node):
 
     def _on_command_free_running(self, message: JointState) -> None:
         """Keep the command for its step's tick; one for a step already taken is late."""
+        with self._lock:
+            self._keep_command(message)
+
+    def _keep_command(self, message: JointState) -> None:
         now = time.monotonic()
         stamp_ns = conversions.from_time(message.header.stamp)
         if (sent := self._sent_at.get(stamp_ns)) is not None:

@@ -43,8 +43,9 @@ class PhaseSupervisorNode(Node):
         self._status = topics.create_publisher(self, topics.SUPERVISOR_STATUS)
         self._phase = topics.create_publisher(self, topics.PHASE)
         self._wall = topics.create_publisher(self, topics.WALL_ESTIMATE)
-        topics.create_subscription(self, topics.JOINT_STATES, self._on_joints)
-        topics.create_subscription(self, topics.FT_WRENCH_SERVO, self._on_wrench)
+        latest = values["pacing"] == "wall"  # free-running: skip to the newest step
+        topics.create_subscription(self, topics.JOINT_STATES, self._on_joints, latest)
+        topics.create_subscription(self, topics.FT_WRENCH_SERVO, self._on_wrench, latest)
         self._publish_phase_and_wall(0)
 
     def _on_joints(self, message: JointState) -> None:

@@ -58,7 +58,8 @@ class SurfaceControllerNode(Node):
         self._tracking = topics.create_publisher(self, topics.TRACKING_ERROR)
         self._beta = topics.create_publisher(self, topics.BETA_HAT)
         self._normal = topics.create_publisher(self, topics.NORMAL)
-        topics.create_subscription(self, topics.JOINT_STATES, self._on_joints)
+        free_running = self._max_age_ns is not None
+        topics.create_subscription(self, topics.JOINT_STATES, self._on_joints, free_running)
         topics.create_subscription(self, topics.SUPERVISOR_STATUS, self._on_status)
         topics.create_subscription(self, topics.FT_WRENCH_SERVO, self._on_wrench)
 
