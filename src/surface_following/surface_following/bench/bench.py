@@ -173,7 +173,19 @@ def graph_section(cycles_list: list[int], ceiling_steps: int, work_dir: Path) ->
     ]
     for row in section["composed"]:
         print_graph_row(row)
+    section["free_running"] = [
+        bench_graph.graph_run(
+            FREE_RUNNING_CYCLES, recorder, work_dir, composed=composed, pacing="wall"
+        )
+        for composed in (False, True)
+        for recorder in (False, True)
+    ]
+    for row in section["free_running"]:
+        print_graph_row(row)
     return section
+
+
+FREE_RUNNING_CYCLES = 3  # the free-running target is stated over a 3-cycle run
 
 
 GRID_AXES = ("zeta_mm=5.0", "mode=direct,transition", "da_duration_s=0.4,0.8")
@@ -252,6 +264,7 @@ def lever_section(ceiling_steps: int, domain: int, baseline: dict) -> list[dict]
 def print_graph_row(row: dict) -> None:
     recorder = "with recorder" if row["recorder"] else "no recorder"
     layout = "composed" if row.get("composed") else "separate"
+    layout += ", free-running" if row.get("pacing") == "wall" else ""
     print(
         f"graph {row['cycles']:>2} cycle(s), {layout}, {recorder}: {row['steps']} steps in "
         f"{row['wall_s']:.1f} s = {row['cycles_per_s']:,.0f} cycles/s, "
@@ -263,6 +276,19 @@ def print_graph_row(row: dict) -> None:
         print(
             f"    {process['node']:<20} CPU {process['cpu_percent']:5.1f} %  "
             f"peak RSS {process['peak_rss_mb']:6.1f} MB"
+        )
+    if (counts := row.get("free_running")) is not None:
+        latency = (
+            f"command latency p50 {counts['latency_p50_us']} µs, p99 {counts['latency_p99_us']}"
+            f" µs, max {counts['latency_max_us']} µs"
+            if "latency_p50_us" in counts
+            else "no command latency"
+        )
+        print(
+            f"    free-running: {counts['deadline_misses']} deadline misses in "
+            f"{counts['ticks']} ticks ({100 * counts['miss_rate']:.2f} %), held "
+            f"{counts['held_steps']}, braked {counts['braked_steps']}, late "
+            f"{counts['late_commands']}, tick overruns {counts['tick_overruns']}; {latency}"
         )
     for hop in row.get("hops", []):
         print(f"    hop {hop['hop']:<32} p50 {hop['p50_us']:7.0f} µs  p99 {hop['p99_us']:7.0f} µs")
@@ -297,6 +323,16 @@ def targets(section: dict) -> list[dict]:
                 ">=",
             )
         )
+    for row in section.get("free_running", []):
+        if row["composed"] and not row["recorder"]:
+            checks.append(
+                (
+                    "composed free-running deadline-miss rate",
+                    row["free_running"]["miss_rate"],
+                    0.001,
+                    "<=",
+                )
+            )
     result = []
     for name, value, bound, sense in checks:
         held = value >= bound if sense == ">=" else value <= bound

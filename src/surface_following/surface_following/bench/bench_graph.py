@@ -9,6 +9,7 @@ same core code and pybullet stepping in one process without ROS.
 
 from __future__ import annotations
 
+import re
 import struct
 import tempfile
 import time
@@ -50,17 +51,21 @@ def graph_run(
     work_dir: Path,
     overrides: Sequence[str] = (),
     composed: bool = False,
+    pacing: str = "lockstep",
 ) -> dict:
-    """One lockstep run of the graph (ζ = 5 mm, transition control); ``composed``: the four
-    nodes in one process."""
+    """One run of the graph (ζ = 5 mm, transition control); ``composed``: the four nodes in
+    one process; ``pacing``: lockstep or wall (then the row has the deadline counts)."""
     params = bringup.default_params_file()
     servo_rate_hz = inprocess.values_from_params_file(params)["servo_rate_hz"]
-    all_overrides = [f"cycles:={cycles}", *overrides]
+    all_overrides = [f"cycles:={cycles}", f"pacing:={pacing}", *overrides]
+    layout = "composed" if composed else "separate"
     if recorder:
         run = experiment.Run(5.0, "transition")
+        sweep_dir = work_dir / f"{layout}-{pacing}"
+        log_dir = sweep_dir / "logs" / run.name
         summary = experiment.run_one(
             run,
-            work_dir / ("composed" if composed else "separate"),
+            sweep_dir,
             params,
             all_overrides,
             f"bench {run.name}",
@@ -86,7 +91,35 @@ def graph_run(
         "real_time_factor": sim_s / wall_s,
         "processes": list(processes),
         "bag": str(bag) if bag else None,
+        "pacing": pacing,
+        **({"free_running": free_running_counts(log_dir)} if pacing == "wall" else {}),
     }
+
+
+_SUMMARY = re.compile(r"\[arm_sim\]: free-running: (?P<counts>[^;]*); (?P<rest>.*)")
+_LATENCY = re.compile(r"p50 (\d+) us, p99 (\d+) us, max (\d+) us over (\d+) commands")
+
+
+def free_running_counts(log_dir: Path) -> dict:
+    """arm_sim's free-running summary line (``arm_sim.free_running_summary``) from a run's
+    logs: the deadline counters, the miss rate and the command latency p50/p99/max [µs]."""
+    for log in (log_dir / "arm_sim.log", log_dir / "container.log"):
+        if not log.is_file():
+            continue
+        for line in reversed(log.read_text(errors="replace").splitlines()):
+            if (match := _SUMMARY.search(line)) is None:
+                continue
+            counts = {
+                key: int(value)
+                for key, value in (pair.rsplit(" ", 1) for pair in match["counts"].split(", "))
+            }
+            counts["miss_rate"] = counts["deadline_misses"] / max(counts["ticks"], 1)
+            if latency := _LATENCY.search(match["rest"]):
+                p50, p99, top, n = (int(v) for v in latency.groups())
+                counts.update(latency_p50_us=p50, latency_p99_us=p99, latency_max_us=top)
+                counts["latency_count"] = n
+            return counts
+    raise FileNotFoundError(f"no free-running summary of arm_sim in {log_dir}")
 
 
 def _header_stamp(data: bytes) -> int:

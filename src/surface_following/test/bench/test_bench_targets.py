@@ -53,3 +53,22 @@ def test_a_slow_composed_run_misses_the_target() -> None:
 def test_without_composed_runs_there_is_no_composed_target() -> None:
     names = [row["target"] for row in targets(_section(None))]
     assert not [name for name in names if name.startswith("composed")]
+
+
+def _free_running(composed: bool, recorder: bool, miss_rate: float) -> dict:
+    row = _row(recorder, 1.0, composed)
+    row["pacing"] = "wall"
+    row["free_running"] = {"miss_rate": miss_rate}
+    return row
+
+
+def test_the_composed_free_running_miss_rate_is_held_against_a_tenth_of_a_percent() -> None:
+    section = _section(None)
+    section["free_running"] = [
+        _free_running(False, False, 0.5),
+        _free_running(True, True, 0.5),
+        _free_running(True, False, 0.002),
+    ]
+    (row,) = [r for r in targets(section) if r["target"].startswith("composed free-running")]
+    assert row["value"] == 0.002
+    assert row["met"] is False
