@@ -60,7 +60,7 @@ arm_sim:
     seed: 0
     tail_s: 0.5
     clock_rate_hz: 100.0        # sim time for logs and tools; the lockstep goes by stamps
-    # safety at the drives (README 'Safety'): wall-time watchdog, motor brake -D·qd
+    # safety at the drives (docs/safety.md): wall-time watchdog, motor brake -D·qd
     command_timeout_s: 3.0      # >= 2 x retransmit_after_s (1.0); the graph runs at ~0.2x real time
     start_timeout_s: 10.0       # the first command: start-up matching may need retransmissions
     brake_damping_nms_per_rad: [50.0, 5.0]

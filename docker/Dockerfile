@@ -3,7 +3,7 @@
 #   docker build -t surface_following -f docker/Dockerfile .
 #   docker run --rm -it surface_following ros2 run surface_following experiment
 #
-# Not built by CI: the development machines have no container engine (see README).
+# Not built by CI: the development machines have no container engine (docs/real-jazzy.md).
 FROM ros:jazzy-ros-base
 
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
@@ -26,7 +26,7 @@ ENV PATH=/opt/sf-venv/bin:$PATH
 COPY . /ws
 RUN source /opt/ros/jazzy/setup.bash && colcon build
 
-# ros2 run surface_following experiment  (and the other executables, see README)
+# ros2 run surface_following experiment  (and the other executables, docs/running.md)
 RUN printf 'source /opt/ros/jazzy/setup.bash\nsource /ws/install/setup.bash\n' >> /root/.bashrc
 ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 CMD ["bash", "-lc", "source /opt/ros/jazzy/setup.bash && source /ws/install/setup.bash && ros2 run surface_following experiment"]

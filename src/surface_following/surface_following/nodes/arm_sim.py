@@ -8,7 +8,7 @@ encoder-quantised position, velocity, effort = applied torque), ``/ft_sensor/raw
 stamped ``t_k`` arrives. The run starts on ``/arm_sim/start`` (or once the graph matched,
 with ``start_when_matched``) and the node exits when the scenario is over.
 
-Safety (the drives' side; :mod:`surface_following.sim.actuator_safety`, README 'Safety'):
+Safety (the drives' side; :mod:`surface_following.sim.actuator_safety`, docs/safety.md):
 
 * Limits: the plant saturates every torque at ``torque_limits_nm`` and its speed governor
   brakes a joint above ``velocity_limit_radps``; both are counted.

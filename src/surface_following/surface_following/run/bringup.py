@@ -353,7 +353,7 @@ def main(args: list[str] | None = None) -> int:
         "--domain-id",
         type=int,
         default=None,
-        help="run in this ROS domain (default: claim a free one, see README 'Isolation')",
+        help="run in this ROS domain (default: claim a free one, see docs/architecture.md, 'Isolation and discovery')",
     )
     parser.add_argument(
         "--wait-subscriber",
