@@ -353,7 +353,7 @@ def main(args: list[str] | None = None) -> int:
         "--domain-id",
         type=int,
         default=None,
-        help="run in this ROS domain (default: claim a free one, see docs/architecture.md, 'Isolation and discovery')",
+        help="run in this ROS domain (default: claim a free one; docs/architecture.md)",
     )
     parser.add_argument(
         "--wait-subscriber",
