@@ -167,6 +167,31 @@ def graph_section(cycles_list: list[int], ceiling_steps: int, work_dir: Path) ->
     section["executors"]["single_1_cycle"] = single
     print("single-threaded executor:", end=" ")
     print_graph_row(single)
+    section.update(deployment_rows(work_dir))
+    return section
+
+
+def deployment_section(work_dir: Path) -> dict:
+    """``--deployment-only``: the separate lockstep rows the others are compared with, then
+    :func:`deployment_rows` (minutes, not the whole graph section)."""
+    from surface_following.bench import bench_graph
+    from surface_following.run.isolation import claim_domain_id
+
+    print(f"\ndeployment measurements in ROS_DOMAIN_ID={claim_domain_id()}, work in {work_dir}")
+    section: dict = {"graph": []}
+    for recorder in (True, False):
+        row = bench_graph.graph_run(1, recorder=recorder, work_dir=work_dir)
+        section["graph"].append(row)
+        print_graph_row(row)
+    section.update(deployment_rows(work_dir))
+    return section
+
+
+def deployment_rows(work_dir: Path) -> dict:
+    """The composed lockstep rows and the free-running rows (docs/hardware.md)."""
+    from surface_following.bench import bench_graph
+
+    section: dict = {}
     section["composed"] = [
         bench_graph.graph_run(1, recorder=recorder, work_dir=work_dir, composed=True)
         for recorder in (True, False)
@@ -296,7 +321,7 @@ def print_graph_row(row: dict) -> None:
 
 def targets(section: dict) -> list[dict]:
     """The performance issue's targets, each with the measured value and whether it holds."""
-    ceilings, rows = section["ceilings"], section["graph"]
+    ceilings, rows = section.get("ceilings", {}), section["graph"]
     recorded = rows[0]
     unrecorded = [r for r in rows if not r["recorder"]]
     first = unrecorded[0]
@@ -304,15 +329,16 @@ def targets(section: dict) -> list[dict]:
     per_step = [r["wall_s"] / r["steps"] for r in unrecorded]
     checks = [
         ("real-time factor with recorder", recorded["real_time_factor"], 1.0, ">="),
-        (
-            "graph / transport ceiling",
-            first["cycles_per_s"] / ceilings["transport_events"]["cycles_per_s"],
-            0.8,
-            ">=",
-        ),
         ("peak RSS of any node [MB]", peak, 150.0, "<="),
-        ("wall per step, slowest / fastest run", max(per_step) / min(per_step), 1.2, "<="),
     ]
+    if "transport_events" in ceilings:  # not measured with --deployment-only
+        transport = ceilings["transport_events"]["cycles_per_s"]
+        checks.insert(
+            1, ("graph / transport ceiling", first["cycles_per_s"] / transport, 0.8, ">=")
+        )
+        checks.append(
+            ("wall per step, slowest / fastest run", max(per_step) / min(per_step), 1.2, "<=")
+        )
     if composed := section.get("composed"):
         with_recorder, without = composed
         checks.append(
@@ -337,14 +363,15 @@ def targets(section: dict) -> list[dict]:
     for name, value, bound, sense in checks:
         held = value >= bound if sense == ">=" else value <= bound
         result.append({"target": name, "value": value, "bound": f"{sense} {bound}", "met": held})
-    result.append(
-        {
-            "target": "graph / in-process ceiling",
-            "value": first["cycles_per_s"] / ceilings["inprocess"]["steps_per_s"],
-            "bound": "(reported)",
-            "met": True,
-        }
-    )
+    if "inprocess" in ceilings:
+        result.append(
+            {
+                "target": "graph / in-process ceiling",
+                "value": first["cycles_per_s"] / ceilings["inprocess"]["steps_per_s"],
+                "bound": "(reported)",
+                "met": True,
+            }
+        )
     if composed:
         for row, separate in ((with_recorder, recorded), (without, first)):
             recorder = "with" if row["recorder"] else "without"
@@ -382,6 +409,11 @@ def main(args: list[str] | None = None) -> int:
         action="store_true",
         help="the core's rates and the grid runs per minute, not the graph (about a minute)",
     )
+    parser.add_argument(
+        "--deployment-only",
+        action="store_true",
+        help="the core's rates, then lockstep separate vs composed and free-running (minutes)",
+    )
     options = parser.parse_args(args)
     if options.samples < 100:
         parser.error(f"--samples must be >= 100, got {options.samples}")
@@ -399,12 +431,15 @@ def main(args: list[str] | None = None) -> int:
         "load_average_at_start": os.getloadavg(),
     }
     document: dict = {"machine": machine, "results": results}
-    if not options.core_only:
-        work_dir = options.work_dir or Path(tempfile.mkdtemp(prefix="surface_following-bench-"))
-        work_dir.mkdir(parents=True, exist_ok=True)
+    work_dir = options.work_dir or Path(tempfile.mkdtemp(prefix="surface_following-bench-"))
+    work_dir.mkdir(parents=True, exist_ok=True)
+    if not options.core_only and not options.deployment_only:
         document["grid"] = grid_section(work_dir)
     if not options.core_only and not options.grid_only:
-        section = graph_section(sorted(set(options.cycles)), options.ceiling_steps, work_dir)
+        if options.deployment_only:
+            section = deployment_section(work_dir)
+        else:
+            section = graph_section(sorted(set(options.cycles)), options.ceiling_steps, work_dir)
         section["targets"] = targets(section)
         print(f"\n{'target':<42} {'measured':>10} {'bound':>10}  met")
         for row in section["targets"]:
