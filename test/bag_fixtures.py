@@ -9,17 +9,17 @@ together, so it is the paired wall estimate's stamp). The run's merged parameter
 into the metadata's ``custom_data`` under ``surface_following/params`` (JSON) and/or a
 sidecar ``params.yaml``.
 
-The probe is not part of the lockstep: under CPU load it can fall more than a publisher's
-history depth (1000) behind on ``/ft_sensor/raw`` and lose messages, and it loses the last
-ones when ``arm_sim`` exits first. `record_run` therefore checks every bag with
-``runs.load_run`` (which refuses an incomplete recording) and runs the graph again, up to
-``attempts`` times, if the capture was incomplete.
+The probe is not part of the lockstep, yet loses nothing: bringup starts the run only once
+its readers have matched (``--wait-ready``), they are deep enough to hold a whole run
+(``graph_probe.probe_qos``), and after the run it waits until it holds the run's end
+(``graph_probe.holds_the_end``; ``arm_sim`` exits only when every reader acknowledged its
+messages). An incomplete capture is a failure, not a reason to run the graph again:
+``record_run`` checks every bag with ``runs.load_run``, which refuses an incomplete recording.
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -29,7 +29,7 @@ from graph_probe import Capture, run_graph
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from surface_following.bags import PARAMS_KEY, TruncatedBagError, load_run
+from surface_following.bags import PARAMS_KEY, load_run
 from surface_following.graph import conversions, topics
 from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
@@ -114,21 +114,11 @@ def write_bag(
     return bag_dir
 
 
-def record_run(
-    bag_dir: Path, overrides: Sequence[str], attempts: int = 3, **options: Any
-) -> tuple[Capture, Path]:
-    """Run the graph with ``overrides`` and write its complete bag to ``bag_dir``."""
-    problems = []
-    for _ in range(attempts):
-        capture = run_graph(list(overrides))
-        if capture.returncode != 0:
-            raise RuntimeError(f"graph run {list(overrides)} failed:\n{capture.output}")
-        write_bag(capture, bag_dir, merged_params(overrides), **options)
-        try:
-            load_run(bag_dir)
-        except TruncatedBagError as error:
-            problems.append(str(error))
-            shutil.rmtree(bag_dir)
-            continue
-        return capture, bag_dir
-    raise RuntimeError(f"the probe missed messages in {attempts} runs: {problems}")
+def record_run(bag_dir: Path, overrides: Sequence[str], **options: Any) -> tuple[Capture, Path]:
+    """Run the graph with ``overrides`` once and write its complete bag to ``bag_dir``."""
+    capture = run_graph(list(overrides))
+    if capture.returncode != 0:
+        raise RuntimeError(f"graph run {list(overrides)} failed:\n{capture.output}")
+    write_bag(capture, bag_dir, merged_params(overrides), **options)
+    load_run(bag_dir)  # TruncatedBagError names what the probe missed
+    return capture, bag_dir

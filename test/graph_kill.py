@@ -15,20 +15,16 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import rclpy
-from graph_probe import LATCHED_TOPICS, PROBE_NAME, TOPIC_TYPES, Capture, probe_qos
-from rclpy.experimental import EventsExecutor
+from graph_probe import END_GUARD_S, PROBE_NAME, TOPIC_TYPES, Capture, GraphProbe, graph_command
 from rclpy.serialization import deserialize_message
 
 from surface_following.graph import conversions, topics
-from surface_following.graph.match_report import MatchReporter
-from surface_following.run.bringup import NODES, executable
+from surface_following.run.bringup import NODES
 
 
 @dataclass(frozen=True)
@@ -115,32 +111,9 @@ def run_and_kill(
     ``fires``. Both timeouts are failure guards, not triggers."""
     if victim not in NODES:
         raise ValueError(f"victim must be one of {NODES}, got {victim!r}")
-    capture = Capture(payloads={topic: [] for topic in TOPIC_TYPES})
-    context = rclpy.Context()
-    rclpy.init(context=context, args=[])
-    node = rclpy.create_node(PROBE_NAME, context=context, start_parameter_services=False)
-    for topic, message_type in TOPIC_TYPES.items():
-        node.create_subscription(
-            message_type, topic, capture.payloads[topic].append, probe_qos(topic), raw=True
-        )
-    MatchReporter(node)
-    executor = EventsExecutor(context=context)
-    executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
-    command = [str(executable("bringup")), "--domain-id", os.environ["ROS_DOMAIN_ID"]]
-    command += ["--wait-ready", PROBE_NAME, "--log-dir", str(log_dir)]
-    for override in overrides:
-        command += ["-p", override]
-    for topic in TOPIC_TYPES:
-        if topic not in LATCHED_TOPICS:
-            command += ["--wait-subscriber", topic]
+    probe = GraphProbe(PROBE_NAME)
+    capture = probe.capture
+    command = graph_command(overrides, bringup_args=["--log-dir", str(log_dir)])
     bringup = subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
@@ -153,13 +126,12 @@ def run_and_kill(
         output, _ = bringup.communicate(timeout=stop_timeout_s)
         capture.returncode = bringup.returncode
         capture.output = output
-        # let the last reliable messages (the brake's joint states) arrive
-        count = len(capture.payloads[topics.JOINT_STATES])
-        for _ in range(40):
-            stop.wait(0.05)
-            if len(capture.payloads[topics.JOINT_STATES]) == count:
-                break
-            count = len(capture.payloads[topics.JOINT_STATES])
+        # a live arm_sim brakes and reports 'stopped' with its last step (the brake's joint
+        # states); a killed one leaves only what the readers hold (taken by probe.close)
+        if victim != "arm_sim" and not probe.wait_for_end():
+            capture.output += (
+                f"\n(test: the probe had not received arm_sim's end {END_GUARD_S} s later)"
+            )
     finally:
         if bringup.poll() is None:
             bringup.send_signal(signal.SIGINT)  # bringup stops its nodes on SIGINT
@@ -168,11 +140,7 @@ def run_and_kill(
             except subprocess.TimeoutExpired:
                 bringup.kill()
                 bringup.wait()
-        stop.set()
-        thread.join(timeout=5.0)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        probe.close()
     return KillRun(capture=capture, trigger=trigger, victim=victim, log_dir=log_dir)
 
 

@@ -15,22 +15,18 @@ import signal
 import struct
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import rclpy
 import yaml
-from graph_probe import LATCHED_TOPICS, TOPIC_TYPES, Capture, probe_qos
+from graph_probe import END_GUARD_S, LATCHED_TOPICS, TOPIC_TYPES, Capture, GraphProbe
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
-from rclpy.executors import SingleThreadedExecutor
 
 from surface_following.graph import topics
-from surface_following.graph.match_report import MatchReporter
 from surface_following.params import settings
 from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
@@ -162,46 +158,26 @@ class RecordedRun:
 
 
 def record_graph(bag: Path, overrides: Sequence[str], extra: Sequence[str] = ()) -> RecordedRun:
-    """Run the graph once: recorder process + in-process probe, then SIGINT the recorder."""
-    run = RecordedRun(bag, Capture(payloads={t: [] for t in TOPIC_TYPES}), servo_steps(overrides))
+    """Run the graph once: recorder process + in-process probe, then SIGINT the recorder.
+
+    The recorder is stopped once the probe holds the run's end (``arm_sim`` exited after
+    every reader, the recorder's too, acknowledged its messages); on SIGINT it takes what
+    its readers still hold before it closes the bag.
+    """
     log_path = bag.parent / f"{bag.name}.record.log"
     recorder = start_recorder(bag, log_path, extra)
-    context = rclpy.Context()
-    rclpy.init(context=context, args=[])
-    node = rclpy.create_node(PROBE_NAME, context=context, start_parameter_services=False)
-    for topic, message_type in TOPIC_TYPES.items():
-        append = run.capture.payloads[topic].append
-        node.create_subscription(message_type, topic, append, probe_qos(topic), raw=True)
-    MatchReporter(node)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
+    probe = GraphProbe(PROBE_NAME)
+    run = RecordedRun(bag, probe.capture, servo_steps(overrides))
     try:
         run.bringup_returncode, run.bringup_output = run_bringup(
             bringup_command(overrides, 2, ready=(PROBE_NAME, RECORDER_NAME))
         )
-        # the probe takes what its readers still hold
-        counts = None
-        deadline = time.monotonic() + 300.0
-        while time.monotonic() < deadline:
-            now = [len(payloads) for payloads in run.capture.payloads.values()]
-            if now == counts and len(run.capture.payloads[topics.JOINT_COMMANDS]) >= run.steps:
-                break
-            counts = now
-            stop.wait(0.5)
+        if run.bringup_returncode == 0 and not probe.wait_for_end():
+            run.bringup_output += (
+                f"\n(test: the probe had not received the run's end {END_GUARD_S} s later)"
+            )
     finally:
-        stop.set()
-        thread.join(timeout=5.0)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        probe.close()
         if recorder.poll() is None:
             run.recorder_returncode = stop_recorder(recorder)
         else:

@@ -20,11 +20,13 @@ import rclpy
 from bag_fixtures import SHORT_RUN
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
+from recording import run_values, servo_steps
 from sensor_msgs.msg import JointState
 
 from surface_following.graph import conversions, topics
 from surface_following.graph.match_report import MatchReporter
 from surface_following.graph.qos import LOCKSTEP
+from surface_following.params import settings
 from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
 from surface_following.run.bringup import executable
@@ -59,13 +61,25 @@ class TorqueProbe:
         while not self._stop.is_set():
             self.executor.spin_once(timeout_sec=0.05)
 
-    def close(self, drain_s: float = 2.0) -> None:
-        """Let the last reliable messages arrive (until 0.1 s without one), then stop."""
-        deadline = time.monotonic() + drain_s
-        count = -1
-        while count != len(self.payloads) and time.monotonic() < deadline:
-            count = len(self.payloads)
-            self._stop.wait(0.1)
+    def holds(self, stamp_ns: int) -> bool:
+        """Whether the command stamped ``stamp_ns`` has arrived (the last few are looked at)."""
+        return any(
+            conversions.from_time(deserialize_message(data, JointState).header.stamp) == stamp_ns
+            for data in self.payloads[-4:]
+        )
+
+    def close(self, last_stamp_ns: int | None, guard_s: float = 30.0) -> None:
+        """Wait until the run's last command (``last_stamp_ns``; None: a failed run, no
+        wait) arrived, then stop.
+
+        ``guard_s`` is a failure guard: the controller is stopped without waiting for its
+        readers' acknowledgements, so a last command lost in transit never comes.
+        """
+        deadline = time.monotonic() + guard_s
+        while last_stamp_ns is not None and not self.holds(last_stamp_ns):
+            if time.monotonic() > deadline:
+                break
+            self._stop.wait(0.02)
         self._stop.set()
         self._thread.join(timeout=5.0)
         self.executor.shutdown()
@@ -92,6 +106,12 @@ def bringup_command(domain_id: int, log_dir: Path, zeta_mm: float) -> list[str]:
     for override in overrides(zeta_mm):
         command += ["-p", override]
     return command
+
+
+def last_stamp_ns(zeta_mm: float) -> int:
+    """Stamp of the run's last servo step [ns]."""
+    values = run_values(overrides(zeta_mm))
+    return (servo_steps(overrides(zeta_mm)) - 1) * settings.timing(values).servo_period_ns
 
 
 def reference(zeta_mm: float) -> dict[str, np.ndarray]:
@@ -126,8 +146,9 @@ def concurrent_runs(tmp_path_factory) -> dict:
             if process.poll() is None:
                 process.kill()
                 process.wait()
-        for probe in probes:
-            probe.close()
+        for k, (probe, zeta_mm) in enumerate(zip(probes, ZETAS_MM, strict=True)):
+            completed = k < len(processes) and processes[k].returncode == 0
+            probe.close(last_stamp_ns(zeta_mm) if completed else None)
     print(f"\ntwo concurrent graph runs took {wall_s:.1f} s of wall time")
     return {
         "domains": domains,

@@ -19,11 +19,13 @@ import pytest
 import rclpy
 from graph_probe import LATCHED_TOPICS, TOPIC_TYPES
 from mcap.reader import make_reader
+from rclpy.duration import Duration
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from recording import (
     SHORT_RUN,
     RecordedRun,
+    Salvage,
     bringup_command,
     record_graph,
     run_values,
@@ -49,12 +51,12 @@ from surface_following.cli.record import (
 from surface_following.graph import conversions, topics
 from surface_following.params import settings
 from surface_following.run.bringup import default_params_file, executable
-from surface_following_core.units import NS_PER_S
 
 NS_PER_MS = 1_000_000
 KILL_TOPIC = "/kill_test/data"
-KILL_AFTER_S = 3.0  # the recorder is SIGKILLed this long after the first message
-PUBLISH_PERIOD_S = 0.002
+FLUSHED = 500  # messages the recorder has written before it is SIGKILLed
+KILLED_AMID = 500  # messages published around the SIGKILL (it comes after half of them)
+MID_RUN_STEPS = 500  # joint states flushed before the graph run's recorder is SIGKILLed
 # Topics with one message per servo step (arm_sim, controller, supervisor outputs).
 PER_STEP = [
     topics.JOINT_STATES,
@@ -238,17 +240,23 @@ def test_bag_info_lists_every_graph_topic(recorded: RecordedRun, capsys) -> None
 # --------------------------------------------------------------------------- interruptions
 
 
-def test_recorder_killed_with_sigkill_leaves_the_last_second_readable(tmp_path: Path) -> None:
+def test_recorder_killed_with_sigkill_keeps_what_it_flushed_readable(tmp_path: Path) -> None:
+    """The recorder flushes on its own while it records (no signal needed); a SIGKILL
+    loses nothing of what it had flushed, and `bag repair` keeps all of it."""
     bag = tmp_path / "killed"
     recorder = start_recorder(bag, tmp_path / "record.log")
     bringup = subprocess.Popen(
         bringup_command(SHORT_RUN, 1), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
+    flushed = Salvage()
     try:
 
         def mid_run() -> bool:
+            nonlocal flushed
             files = list(bag.glob("*.mcap"))
-            return bool(files) and len(salvage_mcap(files[0]).topic(topics.JOINT_STATES)) >= 500
+            if files:
+                flushed = salvage_mcap(files[0])
+            return len(flushed.topic(topics.JOINT_STATES)) >= MID_RUN_STEPS
 
         assert wait_until(mid_run, timeout_s=300.0), (tmp_path / "record.log").read_text()
         assert bringup.poll() is None  # the graph is still running
@@ -264,11 +272,12 @@ def test_recorder_killed_with_sigkill_leaves_the_last_second_readable(tmp_path: 
     with pytest.raises(bagio.BagError, match=r"metadata\.yaml is missing"):
         bagio.inspect(bag)
     salvage = salvage_mcap(mcap_file(bag))
-    last_ns = max(stamp for _, stamp, _ in salvage.messages)
-    assert last_ns >= kill_ns - 1_000_000_000, f"last flushed message {kill_ns - last_ns} ns old"
+    # what was flushed before the kill is still there, unchanged (the file only grows)
+    assert salvage.messages[: len(flushed.messages)] == flushed.messages
+    assert all(stamp <= kill_ns for _, stamp, _ in salvage.messages)  # received before it
     salvaged = {topics.JOINT_STATES: salvage.topic(topics.JOINT_STATES)}
     stamps = first_occurrences(header_stamps(salvaged, topics.JOINT_STATES))
-    assert len(stamps) >= 500
+    assert len(stamps) >= MID_RUN_STEPS
     np.testing.assert_array_equal(stamps, np.arange(len(stamps), dtype=np.int64) * NS_PER_MS)
     # bag repair rebuilds it with every salvaged message, each topic with its type and QoS
     assert bagio.repair(bag).repaired
@@ -283,34 +292,46 @@ def test_recorder_killed_with_sigkill_leaves_the_last_second_readable(tmp_path: 
     assert sorted(repaired) == sorted((t, bytes(d)) for t, d in salvaged[topics.JOINT_STATES])
 
 
-def test_repair_after_sigkill_keeps_every_message_published_until_a_second_before(
+def test_repair_after_sigkill_keeps_every_message_the_recorder_had_flushed(
     tmp_path: Path,
 ) -> None:
-    """A live publisher, the recorder SIGKILLed while it records, then `bag repair`."""
+    """A live publisher; the recorder SIGKILLed while messages still arrive; `bag repair`.
+
+    First ``FLUSHED`` numbered messages: once the recorder's reader has acknowledged them
+    and a flush (its own, on its period) has put them in the file, ``KILLED_AMID`` more
+    follow and the recorder is SIGKILLed halfway through them (the rest go out once it is
+    dead). The repaired bag must hold every one of the first batch, each once, and nothing
+    published after the kill.
+    """
     bag = tmp_path / "killed_publisher"
     log = tmp_path / "record.log"
     recorder = start_recorder(bag, log)
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
     node = rclpy.create_node("kill_test_publisher", context=context)
-    published: list[int] = []  # system time just before each publish [ns]
+    published_before_kill = 0
     try:
-        qos = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(depth=FLUSHED + KILLED_AMID, reliability=QoSReliabilityPolicy.RELIABLE)
         publisher = node.create_publisher(String, KILL_TOPIC, qos)
         assert wait_until(lambda: f"recording {KILL_TOPIC}" in log.read_text(), 60.0), (
             log.read_text()
         )
         assert wait_until(lambda: publisher.get_subscription_count() >= 1, timeout_s=60.0)
-        kill_ns = None
-        start = time.monotonic()
-        while time.monotonic() - start < KILL_AFTER_S + 0.5:  # on publishing after the kill
-            if kill_ns is None and time.monotonic() - start >= KILL_AFTER_S:
+        for k in range(FLUSHED):
+            publisher.publish(String(data=str(k)))
+        assert publisher.wait_for_all_acked(Duration(seconds=60.0)), "no acknowledgement"
+
+        def flushed() -> bool:
+            return len(salvage_mcap(mcap_file(bag)).topic(KILL_TOPIC)) >= FLUSHED
+
+        assert wait_until(flushed, timeout_s=60.0), log.read_text()
+        for k in range(FLUSHED, FLUSHED + KILLED_AMID):
+            if k == FLUSHED + KILLED_AMID // 2:
+                published_before_kill = k
                 kill_ns = time.time_ns()
                 recorder.send_signal(signal.SIGKILL)
-            published.append(time.time_ns())
-            publisher.publish(String(data=str(len(published) - 1)))
-            time.sleep(PUBLISH_PERIOD_S)
-        assert recorder.wait(timeout=30.0) == -signal.SIGKILL
+                assert recorder.wait(timeout=30.0) == -signal.SIGKILL
+            publisher.publish(String(data=str(k)))  # the publisher outlives its reader
     finally:
         if recorder.poll() is None:
             recorder.kill()
@@ -327,10 +348,9 @@ def test_repair_after_sigkill_keeps_every_message_published_until_a_second_befor
     in_bag = [m for m in bagio.read_raw(bag) if m.topic == KILL_TOPIC]
     received = [int(string_text(m.data)) for m in in_bag]
     assert len(received) == len(set(received))
-    due = [k for k, stamp in enumerate(published) if stamp <= kill_ns - NS_PER_S]
-    assert len(due) >= 500
-    missing = sorted(set(due) - set(received))
-    assert not missing, f"{len(missing)} messages published >= 1 s before the kill are lost"
+    missing = sorted(set(range(FLUSHED)) - set(received))
+    assert not missing, f"{len(missing)} flushed messages are lost, e.g. {missing[:5]}"
+    assert max(received) < published_before_kill  # nothing published after the kill
     assert all(m.stamp_ns <= kill_ns for m in in_bag)  # receive times, before the kill
     custom = bagio.inspect(bag).custom_data
     assert "truncated recording" in custom[bagio.REPAIRED_KEY]
@@ -379,10 +399,11 @@ def test_recorder_on_sim_time_stamps_messages_with_clock_time(tmp_path: Path) ->
         assert wait_until(lambda: data.get_subscription_count() >= 1, timeout_s=60.0)
         assert wait_until(lambda: clock.get_subscription_count() >= 1, timeout_s=60.0)
         for k, value in enumerate(clock_values):
+            # in sequence: each message is in the recorder's reader before the next goes out
             clock.publish(Clock(clock=conversions.to_time(value)))
-            time.sleep(0.3)  # sequencing only: the recorder's clock moves before the data
+            assert clock.wait_for_all_acked(Duration(seconds=30.0))
             data.publish(String(data=str(k)))
-            time.sleep(0.1)
+            assert data.wait_for_all_acked(Duration(seconds=30.0))
     finally:
         returncode = stop_recorder(recorder)
         node.destroy_node()

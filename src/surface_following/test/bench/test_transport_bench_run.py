@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import os
 from pathlib import Path
 
@@ -87,11 +86,10 @@ def test_the_result_fields_are_sane(result: dict) -> None:
 
 
 def test_the_workers_exit_one_at_a_time_and_leave_no_shared_memory(result: dict) -> None:
+    # the order in which they were reaped: each is told to exit only once the one before it
+    # has been reaped (the EXIT_GAP_S pause between them is the bench's own sleep)
     exited = result["exited_s"]
-    order = sorted(exited, key=exited.get)
-    assert order == list(tb.WORKER_NAMES)
-    gaps = [exited[b] - exited[a] for a, b in itertools.pairwise(order)]
-    assert min(gaps) >= tb.EXIT_GAP_S
+    assert sorted(exited, key=exited.get) == list(tb.WORKER_NAMES)
     assert not result["new_shm_files"] - procstats.shm_in_use()
 
 
