@@ -13,7 +13,9 @@ like PyYAML's safe loader, except that a plain ``1e6`` or ``2.5e-3`` is a float,
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 from surface_following.params import settings
@@ -73,3 +75,17 @@ def overrides_yaml(overrides: Sequence[str]) -> dict:
     """The parameter document of ``key:=value`` texts; unknown keys fail here, before any
     node starts."""
     return overrides_document((*parse_override(text), text) for text in overrides)
+
+
+def add_override_options(parser: argparse.ArgumentParser, scope: str = "") -> None:
+    """``--params-file FILE`` and ``-p/--param KEY:=VALUE`` (repeatable), as every command
+    that starts a run takes them; ``scope`` says where an override applies."""
+    parser.add_argument("--params-file", type=Path, default=None, help="parameter YAML")
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY:=VALUE",
+        help=f"override a parameter{scope} (YAML value; node.key:=value for one node)",
+    )

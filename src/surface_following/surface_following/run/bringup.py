@@ -36,7 +36,7 @@ from surface_following.graph import conversions, dds_profile, topics
 from surface_following.graph.match_report import MatchReporter, MatchReports
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT
 from surface_following.params import settings
-from surface_following.params.overrides import overrides_yaml, parse_override
+from surface_following.params.overrides import add_override_options, overrides_yaml, parse_override
 from surface_following.params.parameters import ParameterError
 from surface_following.run.isolation import claim_domain_id
 from surface_following.run.procstats import ProcHistory, mapped_shm, remove_unmapped
@@ -339,15 +339,7 @@ def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:
 
 def main(args: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bringup", description=__doc__.splitlines()[0])
-    parser.add_argument("--params-file", type=Path, default=None, help="parameter YAML")
-    parser.add_argument(
-        "-p",
-        "--param",
-        action="append",
-        default=[],
-        metavar="KEY:=VALUE",
-        help="override a parameter (node.key:=value for one node)",
-    )
+    add_override_options(parser)
     parser.add_argument("--log-dir", type=Path, default=None, help="where node logs go")
     parser.add_argument(
         "--domain-id",

@@ -37,7 +37,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from surface_following.params.overrides import parse_override
+from surface_following.params.overrides import add_override_options, parse_override
 from surface_following.params.parameters import ParameterError
 from surface_following_core.errors import SurfaceFollowingError
 
@@ -430,15 +430,7 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
     parser.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE)
     parser.add_argument("--jobs", type=int, default=2, help="worker processes")
-    parser.add_argument("--params-file", type=Path, default=None)
-    parser.add_argument(
-        "-p",
-        "--param",
-        action="append",
-        default=[],
-        metavar="KEY:=VALUE",
-        help="override a parameter in every run (YAML value: contact_stiffness_n_per_m:=580000.0)",
-    )
+    add_override_options(parser, " in every run")
     parser.add_argument(
         "--rebound",
         type=float,

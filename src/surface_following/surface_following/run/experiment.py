@@ -26,7 +26,7 @@ import yaml
 from surface_following import __version__
 from surface_following.graph import dds_profile, topics
 from surface_following.params import preflight
-from surface_following.params.overrides import overrides_yaml, parse_override
+from surface_following.params.overrides import add_override_options, overrides_yaml, parse_override
 from surface_following.params.parameters import ParameterError
 from surface_following.run import grid
 from surface_following.run.bringup import (
@@ -172,15 +172,7 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--cycles", type=int, default=3)
     parser.add_argument("--name", default=None, help="sweep name (default: date and time)")
     parser.add_argument("--bags", type=Path, default=Path("bags"), help="where sweeps go")
-    parser.add_argument("--params-file", type=Path, default=None)
-    parser.add_argument(
-        "-p",
-        "--param",
-        action="append",
-        default=[],
-        metavar="KEY:=VALUE",
-        help="override a parameter in every run (e.g. da_duration_s:=0.4, restitution:=0.3)",
-    )
+    add_override_options(parser, " in every run (e.g. da_duration_s:=0.4)")
     parser.add_argument("--no-report", action="store_true", help="skip the report")
     add_pacing_option(parser)
     parser.add_argument(

@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from surface_following.params import settings
-from surface_following.params.overrides import parse_override
+from surface_following.params.overrides import add_override_options, parse_override
 from surface_following.params.parameters import ParameterError
 from surface_following.run.inprocess import default_params_file, run, values_from_params_file
 from surface_following.sim import description
@@ -617,12 +617,9 @@ def tune(
 
 
 def main(args: list[str] | None = None) -> int:
-    """``./sf tune [--params PATH] [-p KEY:=VALUE]... [--quick] [--write PATH] [--jobs N]``."""
+    """``./sf tune [--params-file PATH] [-p KEY:=VALUE]... [--quick] [--write PATH] [--jobs N]``"""
     parser = argparse.ArgumentParser(prog="tune", description=__doc__.split("\n")[0])
-    parser.add_argument("--params", type=Path, default=None, help="parameter file (paper.yaml)")
-    parser.add_argument(
-        "-p", "--param", action="append", default=[], metavar="KEY:=VALUE", help="override"
-    )
+    add_override_options(parser, " of the base configuration")
     parser.add_argument("--quick", action="store_true", help="tiny grid (tests)")
     parser.add_argument("--write", type=Path, default=None, help="write the gain set as YAML")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
@@ -637,7 +634,7 @@ def main(args: list[str] | None = None) -> int:
         parser.error(f"--jobs must be >= 1, got {options.jobs}")
     try:
         overrides = dict(parse_override(text) for text in options.param)
-        base = values_from_params_file(options.params or default_params_file(), overrides)
+        base = values_from_params_file(options.params_file or default_params_file(), overrides)
     except ParameterError as error:
         print(f"tune: {error}", file=sys.stderr)
         return 2
