@@ -15,6 +15,9 @@ In short, on the in-process engine (:mod:`surface_following.run.inprocess`):
    noise measured at rest on the wall during the chosen press.
 
 The direct-switch mode is never run: nothing here compares the two modes.
+
+The module is kept whole (about 650 lines) on purpose: it is one procedure, read top to
+bottom beside docs/tuning.md, and its signal measures exist only for these criteria.
 """
 
 from __future__ import annotations
