@@ -262,7 +262,10 @@ def main(args: list[str] | None = None) -> int:
     print(f"sweep wall time {total:.1f} s; bags in {sweep_dir}")
     if options.no_report:
         return 0
-    report = subprocess.run([str(executable("report")), str(sweep_dir)], check=False)
+    command = [str(executable("report")), str(sweep_dir)]
+    if options.pacing == "wall":  # the controller skips steps by design (docs/hardware.md)
+        command.append("--accept-truncated")
+    report = subprocess.run(command, check=False)
     return report.returncode
 
 
