@@ -38,7 +38,7 @@ from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT
 from surface_following.params import settings
 from surface_following.params.overrides import add_override_options, overrides_yaml, parse_override
 from surface_following.params.parameters import ParameterError
-from surface_following.run.isolation import claim_domain_id
+from surface_following.run.isolation import DomainClaimError, choose_domain_id
 from surface_following.run.procstats import ProcHistory, mapped_shm, remove_unmapped
 from surface_following_core.phase import Phase
 
@@ -345,7 +345,8 @@ def main(args: list[str] | None = None) -> int:
         "--domain-id",
         type=int,
         default=None,
-        help="run in this ROS domain (default: claim a free one; docs/architecture.md)",
+        help="run in this ROS domain (default: $ROS_DOMAIN_ID, else a free one is claimed; "
+        "docs/architecture.md)",
     )
     parser.add_argument(
         "--wait-subscriber",
@@ -383,11 +384,7 @@ def main(args: list[str] | None = None) -> int:
         from surface_following.params import preflight
 
         preflight.check([params], options.param)  # a bad configuration starts no node
-        if options.domain_id is None:
-            domain = claim_domain_id()
-        else:
-            domain = options.domain_id
-            os.environ["ROS_DOMAIN_ID"] = str(domain)
+        domain = choose_domain_id(options.domain_id)
         log_dir = options.log_dir or Path(tempfile.mkdtemp(prefix="surface_following-"))
         log_dir.mkdir(parents=True, exist_ok=True)
         files = [params]
@@ -405,7 +402,7 @@ def main(args: list[str] | None = None) -> int:
             composed=options.composed,
             prefixes=parse_prefixes(options.prefix, options.composed),
         )
-    except (ParameterError, BringupError) as error:
+    except (ParameterError, BringupError, DomainClaimError) as error:
         print(f"bringup: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

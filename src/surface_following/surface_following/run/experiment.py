@@ -40,7 +40,7 @@ from surface_following.run.bringup import (
     run_graph,
 )
 from surface_following.run.inprocess import values_from_params_file
-from surface_following.run.isolation import claim_domain_id
+from surface_following.run.isolation import DomainClaimError, choose_domain_id
 from surface_following.run.procstats import remove_unmapped
 
 MODES = ("direct", "transition")
@@ -238,7 +238,7 @@ def main(args: list[str] | None = None) -> int:
         runs = plan(options.zeta_mm, options.modes)
         for run in runs:  # every run's configuration, before anything starts
             preflight.check([params_file], [*overrides, *run.overrides()])
-        domain = claim_domain_id()
+        domain = choose_domain_id()
         dds_profile.apply_default()  # the recorder and the nodes inherit it
         sweep_dir.mkdir(parents=True, exist_ok=True)
         print(f"experiment: {len(runs)} runs into {sweep_dir} (ROS_DOMAIN_ID={domain})")
@@ -250,7 +250,7 @@ def main(args: list[str] | None = None) -> int:
                 run_one(run, sweep_dir, params_file, overrides, announce, options.composed)
             )
         total = time.monotonic() - started
-    except (ParameterError, ExperimentError) as error:
+    except (ParameterError, ExperimentError, DomainClaimError) as error:
         print(f"\nexperiment: error: {error}", file=sys.stderr)
         return 1
     print(f"{'run':<26} {'sim s':>7} {'wall s':>7} {'RTF':>5}")

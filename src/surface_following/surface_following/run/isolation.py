@@ -17,6 +17,7 @@ from typing import IO
 
 # Domain IDs 1..101 map to UDP ports below Linux's ephemeral range (ROS 2 docs).
 DOMAIN_RANGE = range(1, 102)
+MAX_DOMAIN_ID = 232  # the largest ID Fast DDS's port formula allows on Linux (ROS 2 docs)
 _held: list[IO[str]] = []
 
 
@@ -51,6 +52,24 @@ def claim_domain_id(rng: random.Random | None = None, *, set_environment: bool =
     raise DomainClaimError(
         f"all ROS domains {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1} are claimed by other runs"
     )
+
+
+def choose_domain_id(explicit: int | None = None) -> int:
+    """The ROS domain a run uses: ``explicit`` (``--domain-id``), else the user's
+    ``ROS_DOMAIN_ID`` (what every ROS user sets to share a domain with a second shell), else
+    a free one claimed for this process (:func:`claim_domain_id`). Sets ``ROS_DOMAIN_ID``."""
+    if explicit is None and (text := os.environ.get("ROS_DOMAIN_ID", "").strip()):
+        try:
+            explicit = int(text)
+        except ValueError:
+            raise DomainClaimError(f"ROS_DOMAIN_ID={text!r} is not an integer") from None
+    if explicit is None:
+        return claim_domain_id()
+    if not 0 <= explicit <= MAX_DOMAIN_ID:
+        raise DomainClaimError(f"ROS domain {explicit} is outside 0..{MAX_DOMAIN_ID}")
+    os.environ["ROS_DOMAIN_ID"] = str(explicit)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return explicit
 
 
 def domain_is_claimed(domain_id: int) -> bool:
