@@ -32,6 +32,40 @@ REQUIRED_TOPICS: tuple[str, ...] = contract.required_in_bag()
 OPTIONAL_TOPICS: frozenset[str] = frozenset(TOPIC_TYPES) - frozenset(REQUIRED_TOPICS)
 
 
+def wall_normal_of(params: Mapping[str, Any]) -> np.ndarray:
+    """Unit normal ``n = (cos α, sin α)`` into the wall, (2,); the true wall is parallel."""
+    alpha = math.radians(float(params["wall_alpha_deg"]))
+    return np.array([math.cos(alpha), math.sin(alpha)])
+
+
+def true_wall_d_m_of(params: Mapping[str, Any]) -> float:
+    """``d − ζ / cos α``: the nominal wall moved by ζ towards the robot [m]."""
+    alpha = math.radians(float(params["wall_alpha_deg"]))
+    return float(params["wall_d_m"]) - float(params["zeta_mm"]) * 1e-3 / math.cos(alpha)
+
+
+def ground_truth(
+    params: Mapping[str, Any],
+    contact_force_xy: np.ndarray,
+    tip_xy: np.ndarray,
+    ft_force_xy: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """A run's derived ground truth, keyed by :class:`RunData`'s field names.
+
+    The one definition for a bag (``load_run``) and an in-process run (``run.grid_case``):
+    ``contact_force_xy`` (N, 2) [N] the true contact force, ``tip_xy`` (M, 2) [m] the true
+    tip, ``ft_force_xy`` (K, 2) [N] the filtered F/T force, all in the base frame.
+    """
+    n = wall_normal_of(params)
+    true_force = -(contact_force_xy @ n)
+    return {
+        "true_normal_force_n": true_force,
+        "in_contact": true_force > 0.0,
+        "penetration_m": (tip_xy - np.array([true_wall_d_m_of(params), 0.0])) @ n,
+        "measured_normal_force_n": -(ft_force_xy @ n),
+    }
+
+
 @dataclass(frozen=True)
 class JointSeries:
     """``sensor_msgs/JointState`` samples in ``joint1, joint2`` order.
@@ -194,7 +228,7 @@ class RunData:
     @property
     def wall_normal(self) -> np.ndarray:
         """Unit normal ``n = (cos α, sin α)`` into the wall (the true wall is parallel)."""
-        return np.array([math.cos(self.wall_alpha_rad), math.sin(self.wall_alpha_rad)])
+        return wall_normal_of(self.params)
 
     @property
     def nominal_wall_d_m(self) -> float:
@@ -203,7 +237,7 @@ class RunData:
     @property
     def true_wall_d_m(self) -> float:
         """``d − ζ / cos α``: the nominal wall moved by ζ towards the robot [m]."""
-        return self.nominal_wall_d_m - self.zeta_mm * 1e-3 / math.cos(self.wall_alpha_rad)
+        return true_wall_d_m_of(self.params)
 
     @property
     def servo_period_ns(self) -> int:

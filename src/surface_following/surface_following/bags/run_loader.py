@@ -33,6 +33,7 @@ from surface_following.bags.run_data import (
     NormalSeries,
     PhaseMessages,
     RunData,
+    ground_truth,
 )
 from surface_following.bags.run_params import run_params, trajectory_end_ns
 from surface_following.graph.contract import (
@@ -210,15 +211,9 @@ def load_run(bag_dir: Path | str, *, accept_truncated: bool = False) -> RunData:
         penetration_m=np.empty(0),
         measured_normal_force_n=np.empty(0),
     )
-    n = run.wall_normal
-    true_force = -(true_contact.force[:, :2] @ n)
-    wall_point = np.array([run.true_wall_d_m, 0.0])
-    derived = {
-        "true_normal_force_n": true_force,
-        "in_contact": true_force > 0.0,
-        "penetration_m": (true_tip.xy - wall_point) @ n,
-        "measured_normal_force_n": -(ft_wrench.force[:, :2] @ n),
-    }
+    derived = ground_truth(
+        run.params, true_contact.force[:, :2], true_tip.xy, ft_wrench.force[:, :2]
+    )
     run = replace(run, **derived)
     if truncated_reason is None:
         reason = incompleteness(run)
