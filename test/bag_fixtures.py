@@ -31,27 +31,14 @@ from rosbags.typesys import Stores, get_typestore
 
 from surface_following.bags import PARAMS_KEY, load_run
 from surface_following.graph import conversions, topics
+from surface_following.params import presets
 from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
 
-# Short CDABC segments: one cycle takes ~3 s of sim time instead of ~5 s.
-# Machinery tests (bags, recording, replay, report) run one short cycle on the soft 15 kN/m
-# contact of the project's first plant with 3 physics steps per F/T sample: fast, and its
-# fast impact (da_duration_s 0.4) stays far from the force limits. The grounded plant of
-# config/paper.yaml is exercised by test_graph_lockstep, test_default_outcomes and the
-# property test of the in-process loop.
-BENIGN_PLANT = ["contact_stiffness_n_per_m:=15000.0", "physics_substeps:=3"]
-SHORT_RUN = [
-    *BENIGN_PLANT,
-    "cycles:=1",
-    "rest_s:=0.1",
-    "cd_duration_s:=0.4",
-    "da_duration_s:=0.4",
-    "a_dwell_s:=0.2",
-    "ab_duration_s:=0.6",
-    "bc_duration_s:=0.4",
-    "tail_s:=0.2",
-]
+# Machinery tests (bags, recording, replay, report) run one short cycle on the benign plant
+# (surface_following.params.presets); the grounded plant of config/paper.yaml is exercised by
+# test_graph_lockstep, test_default_outcomes and the property test of the in-process loop.
+SHORT_RUN = list(presets.SHORT_RUN)
 
 
 def ros_type_name(message_type: type) -> str:

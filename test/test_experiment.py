@@ -16,16 +16,10 @@ from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 
 from surface_following.graph import topics
+from surface_following.params import presets
 from surface_following.run.bringup import executable
 
-SHORT = [
-    "rest_s:=0.1",
-    "cd_duration_s:=0.3",
-    "da_duration_s:=0.4",
-    "a_dwell_s:=0.1",
-    "ab_duration_s:=0.3",
-    "bc_duration_s:=0.3",
-]
+SHORT = list(presets.QUICK_SEGMENTS)
 RUNS = ("zeta_0mm_direct", "zeta_0mm_transition", "zeta_5mm_direct", "zeta_5mm_transition")
 
 

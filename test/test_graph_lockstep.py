@@ -14,6 +14,7 @@ import pytest
 from graph_probe import Capture, run_graph
 
 from surface_following.graph import conversions, topics
+from surface_following.params import presets
 from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
 
@@ -163,16 +164,7 @@ def test_smooth_landing_without_uncertainty_settles_at_45_n() -> None:
     assert np.all(np.abs(f_n[late] - F_ND) < 0.1 * F_ND)
 
 
-SHORT = [
-    "cycles:=1",
-    "zeta_mm:=5.0",
-    "rest_s:=0.1",
-    "cd_duration_s:=0.3",
-    "da_duration_s:=0.4",
-    "a_dwell_s:=0.1",
-    "ab_duration_s:=0.3",
-    "bc_duration_s:=0.3",
-]
+SHORT = ["cycles:=1", "zeta_mm:=5.0", *presets.QUICK_SEGMENTS]
 
 
 @pytest.fixture(scope="module")

@@ -43,19 +43,10 @@ from test_contact_cases_graph import BOUNCES_IN_TRANSITION, PINNED
 
 from surface_following import bags
 from surface_following.graph import conversions, topics
+from surface_following.params import presets
 from surface_following.run.bringup import NODES, executable
 
-SHORT = [
-    *PINNED,
-    "cycles:=1",
-    "rest_s:=0.1",
-    "cd_duration_s:=0.3",
-    "da_duration_s:=0.4",
-    "a_dwell_s:=0.1",
-    "ab_duration_s:=0.3",
-    "bc_duration_s:=0.3",
-    "tail_s:=0.2",
-]
+SHORT = [*PINNED, "cycles:=1", *presets.QUICK_SEGMENTS, "tail_s:=0.2"]
 PERIOD_NS = 1_000_000  # servo_rate_hz 1000 (config/paper.yaml)
 DESIRED_FORCE_N = 45.0
 BRAKE_DAMPING = np.array([50.0, 5.0])  # config/paper.yaml brake_damping_nms_per_rad

@@ -16,19 +16,11 @@ from pathlib import Path
 import pytest
 
 from surface_following.bags import load_run
+from surface_following.params import presets
 from surface_following.run import bringup, experiment
 
 CYCLES = int(os.environ.get("SURFACE_FOLLOWING_SOAK_CYCLES", "30"))
-SHORT = [
-    f"cycles:={CYCLES}",
-    "rest_s:=0.1",
-    "cd_duration_s:=0.3",
-    "da_duration_s:=0.4",
-    "a_dwell_s:=0.1",
-    "ab_duration_s:=0.3",
-    "bc_duration_s:=0.3",
-    "tail_s:=0.2",
-]
+SHORT = [f"cycles:={CYCLES}", *presets.QUICK_SEGMENTS, "tail_s:=0.2"]
 SHM = Path("/dev/shm")
 GROWTH_LIMIT_MB_PER_MIN = 2.0
 PEAK_RSS_LIMIT_MB = 150.0

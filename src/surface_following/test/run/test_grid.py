@@ -20,23 +20,13 @@ from rosbags.typesys import Stores, get_typestore
 from surface_following import analysis
 from surface_following.bags import PARAMS_KEY, TOPIC_TYPES, load_run
 from surface_following.params.parameters import ParameterError
+from surface_following.params.presets import SHORT_RUN
 from surface_following.run import experiment, grid, inprocess
 from surface_following_core.errors import ConfigError
 
 # The grid's machinery on a short run and a soft wall (15 kN/m, 3 physics steps), where
 # both modes reach CONSTRAINED and the runs are fast; the grounded plant is the map's job.
-SHORT = [
-    "cycles:=1",
-    "contact_stiffness_n_per_m:=15000.0",
-    "physics_substeps:=3",
-    "rest_s:=0.1",
-    "cd_duration_s:=0.4",
-    "da_duration_s:=0.4",
-    "a_dwell_s:=0.2",
-    "ab_duration_s:=0.6",
-    "bc_duration_s:=0.4",
-    "tail_s:=0.2",
-]
+SHORT = list(SHORT_RUN)  # "cycles:=1" first: SHORT[1:] leaves the cycles to --cycles
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
