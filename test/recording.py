@@ -16,7 +16,7 @@ import struct
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,24 +27,15 @@ from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from surface_following.graph import topics
-from surface_following.params import settings
+from surface_following.params import presets, settings
 from surface_following.params.overrides import parse_override
 from surface_following.run import inprocess
 from surface_following.run.bringup import EXPECTED_MATCHES, executable
 from surface_following.sim import description
 from surface_following_core.trajectory import CdabcTrajectory
 
-# One short CDABC cycle (≈ 2.2 s simulated).
-SHORT_RUN = [
-    "cycles:=1",
-    "rest_s:=0.1",
-    "cd_duration_s:=0.4",
-    "da_duration_s:=0.4",
-    "a_dwell_s:=0.2",
-    "ab_duration_s:=0.6",
-    "bc_duration_s:=0.4",
-    "tail_s:=0.1",
-]
+# One short CDABC cycle (≈ 2.2 s simulated) on the plant of config/paper.yaml.
+SHORT_RUN = ["cycles:=1", *presets.SHORT_SEGMENTS, "tail_s:=0.1"]
 PROBE_NAME = "record_probe"
 RECORDER_NAME = "record"  # the recorder's node name: bringup waits for its match report
 RUN_TIMEOUT_S = 600.0  # the short run takes 20-60 s of wall time on the 2-core machine
@@ -68,9 +59,21 @@ def run_values(overrides: Sequence[str]) -> dict:
     )
 
 
-def start_recorder(bag: Path, log_path: Path, extra: Sequence[str] = ()) -> subprocess.Popen:
-    """``record --all -o bag`` as a separate process, its output in ``log_path``."""
+def start_recorder(
+    bag: Path,
+    log_path: Path,
+    extra: Sequence[str] = (),
+    *,
+    prefix: Sequence[str] = (),
+    env: Mapping[str, str] | None = None,
+) -> subprocess.Popen:
+    """``record --all -o bag`` as a separate process, its output in ``log_path``.
+
+    ``prefix`` goes before the command (``ip netns exec HOST``); ``env`` replaces the
+    environment (None: this process's).
+    """
     command = [
+        *prefix,
         sys.executable,
         "-m",
         "surface_following.cli.record",
@@ -81,7 +84,7 @@ def start_recorder(bag: Path, log_path: Path, extra: Sequence[str] = ()) -> subp
     ]
     log = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - the child owns it
     try:
-        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
     finally:
         log.close()
 

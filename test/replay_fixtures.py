@@ -13,14 +13,11 @@ run's parameters, and `Probe` captures their output in the test process.
 from __future__ import annotations
 
 import subprocess
-import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import rclpy
 import yaml
 from graph_probe import TOPIC_TYPES, Capture, run_graph
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 from recording import wait_until
@@ -28,31 +25,23 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.interfaces import QosTime as RosbagsTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+from spinner import Spinner
 
 from surface_following.cli.inspect_tools import type_name_of
 from surface_following.graph import conversions, topics
 from surface_following.graph.match_report import MatchReporter
+from surface_following.params import presets
 from surface_following.params.overrides import overrides_yaml
 from surface_following.run import bringup
 
-# One short CDABC cycle that still lands on a 5 mm closer wall (~2.6 s of sim time).
-# Machinery tests (bags, recording, replay, report) run one short cycle on the soft 15 kN/m
-# contact of the project's first plant with 3 physics steps per F/T sample: fast, and its
-# fast impact (da_duration_s 0.4) stays far from the force limits. The grounded plant of
-# config/paper.yaml is exercised by test_graph_lockstep, test_default_outcomes and the
-# property test of the in-process loop.
-BENIGN_PLANT = ["contact_stiffness_n_per_m:=15000.0", "physics_substeps:=3"]
+# One short CDABC cycle on the benign plant (surface_following.params.presets) that still
+# lands on a 5 mm closer wall (~2.6 s of sim time: the default tail).
 SHORT_RUN = [
-    *BENIGN_PLANT,
+    *presets.BENIGN_PLANT,
     "cycles:=1",
     "zeta_mm:=5.0",
     "mode:=transition",
-    "rest_s:=0.1",
-    "cd_duration_s:=0.4",
-    "da_duration_s:=0.4",
-    "a_dwell_s:=0.2",
-    "ab_duration_s:=0.6",
-    "bc_duration_s:=0.4",
+    *presets.SHORT_SEGMENTS,
 ]
 PROBE_NAME = "replay_probe"
 RAW_INPUTS = (topics.CLOCK, topics.JOINT_STATES, topics.FT_RAW, topics.FT_TEMPERATURE)
@@ -205,21 +194,13 @@ class Probe:
     def __init__(self, subscriptions: Mapping[str, tuple[type, QoSProfile]]) -> None:
         self.types = {topic: spec[0] for topic, spec in subscriptions.items()}
         self.payloads: dict[str, list[bytes]] = {topic: [] for topic in subscriptions}
-        self._context = rclpy.Context()
-        rclpy.init(context=self._context, args=[])
-        self.node = rclpy.create_node(
-            PROBE_NAME, context=self._context, start_parameter_services=False
-        )
+        self._spinner = Spinner()
+        self.node = self._spinner.node(PROBE_NAME)
         for topic, (message_type, qos) in subscriptions.items():
             self.node.create_subscription(
                 message_type, topic, self.payloads[topic].append, qos, raw=True
             )
         MatchReporter(self.node)  # a replay --wait-ready PROBE_NAME counts its readers too
-        self._executor = SingleThreadedExecutor(context=self._context)
-        self._executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
 
     @classmethod
     def of_graph(cls, topic_names: Sequence[str]) -> Probe:
@@ -228,10 +209,6 @@ class Probe:
 
     def messages(self, topic: str) -> list:
         return [deserialize_message(data, self.types[topic]) for data in self.payloads[topic]]
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            self._executor.spin_once(timeout_sec=0.05)
 
     def wait_for(self, condition, timeout_s: float) -> bool:
         return wait_until(condition, timeout_s, poll_s=0.05)
@@ -242,8 +219,4 @@ class Probe:
         ]
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self._executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self._context)
+        self._spinner.close()

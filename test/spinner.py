@@ -10,11 +10,14 @@ from rclpy.node import Node
 
 
 class Spinner:
-    """One context, its nodes spun in a thread; `close` destroys them and the context."""
+    """One context, its nodes spun in a thread; `close` destroys them and the context.
 
-    def __init__(self) -> None:
+    ``domain_id``: the context's ROS domain (None: ``ROS_DOMAIN_ID``, as rclpy takes it).
+    """
+
+    def __init__(self, domain_id: int | None = None) -> None:
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, args=[])
+        rclpy.init(context=self.context, args=[], domain_id=domain_id)
         self.executor = SingleThreadedExecutor(context=self.context)
         self._nodes: list[Node] = []
         self._stop = threading.Event()

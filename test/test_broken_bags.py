@@ -94,6 +94,23 @@ def edit_metadata(bag: Path, change: Callable[[list[dict]], None]) -> None:
     path.write_text(yaml.safe_dump(document, sort_keys=False))
 
 
+def edited_bag(path: Path, change: Callable[[list[dict]], None]) -> Path:
+    """`write_bag` at ``path``, then its metadata.yaml's topic entries edited by ``change``."""
+    bag = write_bag(path)
+    edit_metadata(bag, change)
+    return bag
+
+
+def one_topic_bag(path: Path, spec: bags.TopicSpec, *messages: tuple[int, bytes]) -> Path:
+    """A bag without run parameters: the topic ``spec`` and its ``messages`` (stamp [ns], CDR)."""
+    writer = bags.BagWriter(path)
+    with writer:
+        topic_id = writer.add_topic(spec)
+        for stamp, data in messages:
+            writer.write(topic_id, stamp, data)
+    return path
+
+
 def mcap_of(bag: Path) -> Path:
     (path,) = bag.glob("*.mcap")
     return path
@@ -230,11 +247,8 @@ def test_report_names_a_topic_recorded_with_the_wrong_type(tmp_path: Path, capsy
 
 
 def test_report_names_a_missing_run_parameter(tmp_path: Path, capsys) -> None:
-    bag = tmp_path / "no_params"
-    writer = bags.BagWriter(bag)
-    with writer:
-        writer.add_topic(bags.TopicSpec(topics.JOINT_STATES, TOPIC_TYPES[topics.JOINT_STATES]))
-    line = run_tool("report", bag, capsys)
+    spec = bags.TopicSpec(topics.JOINT_STATES, TOPIC_TYPES[topics.JOINT_STATES])
+    line = run_tool("report", one_topic_bag(tmp_path / "no_params", spec), capsys)
     assert "no run parameters" in line
     assert all(key not in line for key in REQUIRED_PARAMS[1:])  # one clear reason, no dump
 
@@ -243,15 +257,12 @@ def test_report_names_a_missing_run_parameter(tmp_path: Path, capsys) -> None:
 def test_metadata_listing_a_topic_the_mcap_file_lacks_is_refused(
     tool: str, tmp_path: Path, capsys
 ) -> None:
-    bag = write_bag(tmp_path / "ghost")
-
     def add_ghost(entries: list[dict]) -> None:
         ghost = json.loads(json.dumps(entries[0]))
         ghost["topic_metadata"]["name"] = "/ghost"
         entries.append(ghost)
 
-    edit_metadata(bag, add_ghost)
-    line = run_tool(tool, bag, capsys)
+    line = run_tool(tool, edited_bag(tmp_path / "ghost", add_ghost), capsys)
     assert "/ghost" in line
     assert "missing from the MCAP file" in line
 
@@ -260,15 +271,12 @@ def test_metadata_listing_a_topic_the_mcap_file_lacks_is_refused(
 def test_metadata_giving_a_topic_another_type_than_the_mcap_file_is_refused(
     tool: str, tmp_path: Path, capsys
 ) -> None:
-    bag = write_bag(tmp_path / "retyped")
-
     def retype(entries: list[dict]) -> None:
         for entry in entries:
             if entry["topic_metadata"]["name"] == topics.TRUE_TIP:
                 entry["topic_metadata"]["type"] = "geometry_msgs/msg/PoseStamped"
 
-    edit_metadata(bag, retype)
-    line = run_tool(tool, bag, capsys)
+    line = run_tool(tool, edited_bag(tmp_path / "retyped", retype), capsys)
     assert (
         f"topic {topics.TRUE_TIP} has type geometry_msgs/msg/PoseStamped in metadata.yaml "
         "but geometry_msgs/msg/PointStamped in the MCAP file"
@@ -276,11 +284,8 @@ def test_metadata_giving_a_topic_another_type_than_the_mcap_file_is_refused(
 
 
 def test_replay_names_a_topic_whose_type_is_not_installed(tmp_path: Path, capsys) -> None:
-    bag = tmp_path / "foreign"
-    writer = bags.BagWriter(bag)
-    with writer:
-        spec = bags.TopicSpec("/foreign", "foreign_msgs/msg/Thing", type_hash="RIHS01_" + "0" * 64)
-        writer.write(writer.add_topic(spec), 1, b"\x00\x01\x00\x00")
+    spec = bags.TopicSpec("/foreign", "foreign_msgs/msg/Thing", type_hash="RIHS01_" + "0" * 64)
+    bag = one_topic_bag(tmp_path / "foreign", spec, (1, b"\x00\x01\x00\x00"))
     line = run_tool("replay", bag, capsys)
     assert "topic /foreign" in line
     assert "foreign_msgs/msg/Thing" in line

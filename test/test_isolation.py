@@ -10,18 +10,16 @@ test_graph_lockstep.py).
 from __future__ import annotations
 
 import subprocess
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from bag_fixtures import SHORT_RUN
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from recording import run_values, servo_steps
 from sensor_msgs.msg import JointState
+from spinner import Spinner
 
 from surface_following.graph import conversions, topics
 from surface_following.graph.match_report import MatchReporter
@@ -41,25 +39,13 @@ class TorqueProbe:
     """Captures ``/surface_controller/joint_commands`` (serialised) in one ROS domain."""
 
     def __init__(self, domain_id: int) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, args=[], domain_id=domain_id)
-        self.node = rclpy.create_node(
-            PROBE_NAME, context=self.context, start_parameter_services=False
-        )
+        self._spinner = Spinner(domain_id)
+        self.node = self._spinner.node(PROBE_NAME)
         self.payloads: list[bytes] = []
         self.node.create_subscription(
             JointState, topics.JOINT_COMMANDS, self.payloads.append, LOCKSTEP, raw=True
         )
         MatchReporter(self.node)  # bringup starts when the probe's reader matched
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
 
     def holds(self, stamp_ns: int) -> bool:
         """Whether the command stamped ``stamp_ns`` has arrived (the last few are looked at)."""
@@ -79,12 +65,8 @@ class TorqueProbe:
         while last_stamp_ns is not None and not self.holds(last_stamp_ns):
             if time.monotonic() > deadline:
                 break
-            self._stop.wait(0.02)
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+            time.sleep(0.02)
+        self._spinner.close()
 
     def torques(self) -> tuple[np.ndarray, np.ndarray]:
         """First command per stamp (a retransmitted step repeats it): stamps [ns], τ [N·m]."""

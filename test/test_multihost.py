@@ -16,13 +16,13 @@ import contextlib
 import os
 import signal
 import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
+from recording import start_recorder, stop_recorder
 from sensor_msgs.msg import JointState
 from test_graph_lockstep import TRANSITION_5MM, reference
 
@@ -108,21 +108,7 @@ def recorded_across_hosts(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory
     work = tmp_path_factory.mktemp("multihost")
     bag = work / "bag"
     env = network_environment()
-    recorder_log = open(work / "record.log", "w", encoding="utf-8")  # noqa: SIM115
-    recorder = subprocess.Popen(
-        [
-            *hosts.prefix("record"),
-            sys.executable,
-            "-m",
-            "surface_following.cli.record",
-            "--all",
-            "-o",
-            str(bag),
-        ],
-        stdout=recorder_log,
-        stderr=subprocess.STDOUT,
-        env=env,
-    )
+    recorder = start_recorder(bag, work / "record.log", prefix=hosts.prefix("record"), env=env)
     command = [*hosts.prefix("bringup"), str(executable("bringup"))]
     command += ["--domain-id", os.environ["ROS_DOMAIN_ID"], "--log-dir", str(work / "logs")]
     command += ["--wait-ready", "record"]
@@ -137,9 +123,7 @@ def recorded_across_hosts(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory
             command, capture_output=True, text=True, env=env, timeout=RUN_TIMEOUT_S, check=False
         )
     finally:
-        recorder.send_signal(signal.SIGINT)
-        code = recorder.wait(timeout=120.0)
-        recorder_log.close()
+        code = stop_recorder(recorder)
     assert result.returncode == 0, result.stdout + result.stderr
     assert code == 0, (work / "record.log").read_text()
     return bag

@@ -8,6 +8,7 @@ value and what is allowed, no traceback, and nothing started (no node log, no sw
 from __future__ import annotations
 
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -82,43 +83,51 @@ def run(command: list[str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
 
 
-@pytest.mark.parametrize(
+bad_configurations = pytest.mark.parametrize(
     ("overrides", "change", "texts"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
 )
+
+
+def refuse(
+    tool: str,
+    command: list[str],
+    tmp_path: Path,
+    overrides: Sequence[str],
+    change,
+    texts: Sequence[str],
+) -> subprocess.CompletedProcess[str]:
+    """Run ``command`` with the case's params file and ``-p`` overrides; its one error line
+    must name every text of ``texts``."""
+    if change is not None:
+        command = [*command, "--params-file", str(paper_with(tmp_path, change))]
+    for override in overrides:
+        command = [*command, "-p", override]
+    result = run(command)
+    line = error_line(result, tool)
+    for text in texts:
+        assert text in line
+    return result
+
+
+@bad_configurations
 def test_bringup_refuses_a_bad_configuration_before_starting_a_node(
     tmp_path, overrides, change, texts
 ) -> None:
     log_dir = tmp_path / "logs"
     command = [str(executable("bringup")), "--log-dir", str(log_dir)]
-    if change is not None:
-        command += ["--params-file", str(paper_with(tmp_path, change))]
-    for override in overrides:
-        command += ["-p", override]
-    result = run(command)
-    line = error_line(result, "bringup")
-    for text in texts:
-        assert text in line
+    result = refuse("bringup", command, tmp_path, overrides, change, texts)
     assert not list(log_dir.glob("*.log")), "a node was started"
     assert "ROS_DOMAIN_ID" not in result.stdout  # printed just before the nodes start
 
 
-@pytest.mark.parametrize(
-    ("overrides", "change", "texts"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
-)
+@bad_configurations
 def test_experiment_refuses_a_bad_configuration_before_the_first_run(
     tmp_path, overrides, change, texts
 ) -> None:
     bags = tmp_path / "bags"
     command = [str(executable("experiment")), "--bags", str(bags), "--name", "bad"]
     command += ["--zeta-mm", "0", "5", "--cycles", "1", "--no-report"]
-    if change is not None:
-        command += ["--params-file", str(paper_with(tmp_path, change))]
-    for override in overrides:
-        command += ["-p", override]
-    result = run(command)
-    line = error_line(result, "experiment")
-    for text in texts:
-        assert text in line
+    refuse("experiment", command, tmp_path, overrides, change, texts)
     assert not bags.exists(), "the sweep was started"
 
 
