@@ -39,6 +39,9 @@ later cycle by the learned offset (later landings are smooth, one impact per run
 uncertainty as in the paper's three-cycle experiment and the caller re-projects again at
 each cycle's first impact. :func:`project_onto_wall` does the same projection on a single
 sample.
+
+Kept as one module (about 700 lines): the geometry, the time scaling, the joint-space map
+and the re-projection are one object, the plan, whose pieces are only correct together.
 """
 
 from __future__ import annotations
