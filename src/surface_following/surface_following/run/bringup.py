@@ -28,6 +28,7 @@ from pathlib import Path
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from rclpy.executors import ExternalShutdownException
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
@@ -405,7 +406,8 @@ def main(args: list[str] | None = None) -> int:
     except (ParameterError, BringupError, DomainClaimError) as error:
         print(f"bringup: error: {error}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT, or SIGTERM through rclpy
+        print("bringup: stopped by a signal; the nodes were stopped", file=sys.stderr)
         return 130
     phase = last_phase(log_dir / ("container.log" if options.composed else "phase_supervisor.log"))
     if phase is not None:
