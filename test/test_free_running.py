@@ -2,8 +2,10 @@
 
 How many commands miss their deadline depends on the machine (docs/hardware.md measures
 it with ``./sf bench``); what must hold on any machine is the rule: every servo step is
-taken and published, each step applied either its own command, the last one held, or the
-brake, and the counts on ``/arm_sim/safety`` add up.
+taken, each step applied either its own command, the last one held, or the brake, and the
+counts on ``/arm_sim/safety`` add up. Nothing waits for a slow reader when time does not
+wait: a reader more than a queue (1000 messages) behind loses messages, so what the probe
+received is checked for order and stamps, not for completeness.
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from graph_probe import Capture, run_graph
 from test_graph_lockstep import SHORT
 
 from surface_following.graph import conversions, topics
+from surface_following.params import cores
+from surface_following.params.overrides import parse_override
+from surface_following.run import inprocess
 
 PERIOD_NS = 1_000_000  # config/paper.yaml: 1 kHz
 
@@ -30,27 +35,44 @@ def free_run(request) -> Capture:
     return capture
 
 
-def test_every_servo_step_is_taken_and_published(free_run) -> None:
-    stamps = [
-        conversions.from_time(m.header.stamp) for m in free_run.messages(topics.JOINT_STATES)
-    ]
-    np.testing.assert_array_equal(np.diff(stamps), PERIOD_NS)
-    assert stamps[0] == 0
+def run_steps() -> int:
+    """Servo steps of the SHORT scenario, steps 0 … last (the lockstep's count)."""
+    values = inprocess.values_from_params_file(
+        inprocess.default_params_file(), dict(map(parse_override, SHORT))
+    )
+    return cores.build_arm_sim(values).last_step + 1
 
 
-def test_the_deadline_counts_add_up_and_the_run_ends_done(free_run) -> None:
+def stamps_of(capture: Capture, topic: str) -> np.ndarray:
+    return np.array([conversions.from_time(m.header.stamp) for m in capture.messages(topic)])
+
+
+def test_every_servo_step_is_taken_and_the_run_ends_done(free_run) -> None:
     safety = last_safety(free_run)
-    steps = len(free_run.payloads[topics.JOINT_STATES])
     assert safety["state"] == "done"
-    assert int(safety["ticks"]) == steps
+    assert int(safety["ticks"]) == run_steps()
+
+
+def test_the_deadline_counts_add_up(free_run) -> None:
+    safety = last_safety(free_run)
     misses = int(safety["deadline_misses"])
     assert misses == int(safety["held_steps"]) + int(safety["braked_steps"])
-    assert 0 <= misses <= steps
+    assert 0 <= misses <= int(safety["ticks"])
 
 
-def test_three_ft_samples_per_step_still_arrive_one_message_each(free_run) -> None:
-    steps = len(free_run.payloads[topics.JOINT_STATES])
-    assert len(free_run.payloads[topics.FT_RAW]) == 3 * (steps - 1)
+def test_joint_states_come_in_step_order_on_the_servo_grid(free_run) -> None:
+    stamps = stamps_of(free_run, topics.JOINT_STATES)
+    assert stamps[0] == 0
+    assert np.all(np.diff(stamps) > 0)
+    np.testing.assert_array_equal(stamps % PERIOD_NS, 0)
+    assert stamps[-1] == (run_steps() - 1) * PERIOD_NS
+
+
+def test_ft_samples_come_one_message_each_on_the_3_khz_grid(free_run) -> None:
+    stamps = stamps_of(free_run, topics.FT_RAW)
+    grid = np.array([i * PERIOD_NS // 3 for i in range(1, 3 * (run_steps() - 1) + 1)])
+    assert np.all(np.diff(stamps) > 0)  # in order, none twice
+    assert set(stamps.tolist()) <= set(grid.tolist())
 
 
 def test_a_lockstep_run_reports_no_deadline_counters() -> None:
