@@ -26,7 +26,8 @@ from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.errors import SurfaceFollowingError
 from surface_following_core.phase import Phase
 
-# Free-running: the step's status and wrench are older than max_input_age_steps.
+# Free-running: the step's status and wrench are older than max_input_age_steps, so the
+# step is taken as SAFE_STOP (the brake), with no impact news.
 STALE = conversions.SupervisorStatus(
     stamp_ns=-1,
     phase=Phase.SAFE_STOP,
@@ -103,8 +104,6 @@ class SurfaceControllerNode(Node):
     def _step(self, joints, status, force):
         """The core's step; a core error or a fault the core latched means braking for good."""
         q, qd = joints.position, joints.velocity
-        if status is STALE:  # free-running without fresh inputs: brake this step
-            return self._servo.step(joints.stamp_ns, q, qd, Phase.SAFE_STOP, force)
         try:
             out = self._servo.step(
                 joints.stamp_ns,
