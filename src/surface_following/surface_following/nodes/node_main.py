@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
+from types import FrameType
 
 import rclpy
+import rclpy.signals
 from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -31,6 +34,31 @@ EXECUTORS: dict[str, Callable[[], Executor]] = {
 # 0.1 s with config/fastdds.xml, every 3 s with Fast DDS's defaults (a user's own profile),
 # when 2 s left a recorder without the last ~80 steps (measured). An upper bound only.
 ACK_DEADLINE_S = 10.0
+# On a stop request (SIGINT/SIGTERM) the node still waits for its readers' acknowledgements,
+# for less than bringup's 5 s before it escalates: a reader killed with SIGKILL stays
+# matched (and silent) until its participant's lease runs out, so the wait then always
+# lasts this long, and a live reader a queue behind (a loaded machine) gets its tail.
+STOP_ACK_DEADLINE_S = 3.0
+
+
+class StopRequest:
+    """SIGINT/SIGTERM as a flag the spin loop reads; a second signal ends the process.
+
+    rclpy's own handler shuts the context down at the signal, after which a node can no
+    longer wait for its last messages to be acknowledged: a reader a queue behind (a
+    recorder, a probe) would lose them. ``arm_sim`` replaces these handlers with its own
+    (it brakes first)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        rclpy.signals.uninstall_signal_handlers()
+        signal.signal(signal.SIGINT, self._on_signal)
+        signal.signal(signal.SIGTERM, self._on_signal)
+
+    def _on_signal(self, _number: int, _frame: FrameType | None) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
 
 
 def make_executor() -> Executor:
@@ -59,6 +87,11 @@ def wait_for_acks(node: Node, deadline_s: float = ACK_DEADLINE_S) -> list[str]:
         if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
             late.append(publisher.topic_name)
     return late
+
+
+def any_done(nodes: Sequence[Node]) -> bool:
+    """Whether a node finished its run (``arm_sim`` at the end of the scenario)."""
+    return any(getattr(node, "done", False) for node in nodes)
 
 
 def run_node(
@@ -96,6 +129,7 @@ def run_nodes(
     """
     dds_profile.apply_default()
     rclpy.init(args=args)
+    stop = StopRequest()
     nodes: list[Node] = []
     try:
         executor = make_executor()
@@ -115,9 +149,12 @@ def run_nodes(
             if report_matches:
                 MatchReporter(node)  # its timer keeps it alive as long as the node
             executor.add_node(node)
-        while rclpy.ok() and not any(getattr(node, "done", False) for node in nodes):
+        while rclpy.ok() and not stop.requested and not any_done(nodes):
             executor.spin_once(timeout_sec=0.1)
-        if any(getattr(node, "done", False) for node in nodes):
+        if stop.requested and not any_done(nodes):
+            for node in nodes:
+                wait_for_acks(node, STOP_ACK_DEADLINE_S)
+        elif any_done(nodes):
             for node in nodes:
                 if late := wait_for_acks(node):
                     node.get_logger().warn(f"exiting with unacknowledged messages on {late}")
