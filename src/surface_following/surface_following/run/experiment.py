@@ -3,7 +3,9 @@
 Default: ζ ∈ {0, 2.5, 5} mm × {direct switch, transition control}, three CDABC cycles,
 45 N, the gains of config/paper.yaml in every run. Each run forms the real node graph
 (bringup) with a recorder, and writes ``bags/<sweep>/<run>/`` with the run's parameters
-next to the bag; at the end the report is generated from the bags.
+next to the bag; at the end the report is generated from the bags. The bags' log times are
+sim time (``--bag-stamps sim``, as ``ros2 bag record --use-sim-time``), so a bag replays at
+the simulated arm's speed; ``--bag-stamps wall`` keeps the system receive time.
 
 With ``--grid KEY=V1,V2,...`` (repeatable; ζ and the mode are axes too) the cartesian
 product of the axes runs through the in-process loop instead of the graph, in a process
@@ -46,6 +48,7 @@ from surface_following.run.procstats import remove_unmapped
 MODES = ("direct", "transition")
 RECORDED = tuple(topics.GRAPH)
 SIDECAR = "params.yaml"
+BAG_STAMPS = ("sim", "wall")  # the recorder's log times: /clock or system receive time
 
 
 class ExperimentError(RuntimeError):
@@ -71,9 +74,17 @@ def plan(zetas: list[float], modes: list[str]) -> list[Run]:
     return [Run(float(zeta), mode) for zeta in zetas for mode in modes]
 
 
-def record_command(run_dir: Path, params_file: Path) -> list[str]:
+def record_command(run_dir: Path, params_file: Path, bag_stamps: str = "sim") -> list[str]:
+    """The recorder of one run. ``bag_stamps``: ``sim`` stamps each message with the
+    latest ``/clock`` when it is taken (≡ ``ros2 bag record --use-sim-time``), so the bag
+    lasts the simulated time; ``wall``: its DDS receive time on the system clock."""
+    if bag_stamps not in BAG_STAMPS:
+        raise ExperimentError(f"bag_stamps {bag_stamps!r} must be one of {BAG_STAMPS}")
     command = [str(executable("record")), "-o", str(run_dir), "--params-file", str(params_file)]
-    return [*command, *RECORDED]
+    command += RECORDED
+    if bag_stamps == "sim":
+        command += ["--ros-args", "-p", "use_sim_time:=true"]
+    return command
 
 
 def stop_recorder(recorder: subprocess.Popen, timeout_s: float = 30.0) -> int:
@@ -94,10 +105,12 @@ def run_one(
     overrides: list[str],
     announce: str,
     composed: bool = False,
+    bag_stamps: str = "sim",
 ) -> dict:
     """Run one case with a recorder; return its summary (wall time, sim time).
 
-    ``composed``: the four nodes in one ``container`` process (``bringup --composed``)."""
+    ``composed``: the four nodes in one ``container`` process (``bringup --composed``);
+    ``bag_stamps``: the bag's log times (:func:`record_command`)."""
     run_dir = sweep_dir / run.name
     if run_dir.exists():
         raise ExperimentError(f"{run_dir} already exists; choose another --name")
@@ -112,7 +125,7 @@ def run_one(
     override_file.write_text(yaml.safe_dump(overrides_yaml(all_overrides)))
     recorder_log = open(log_dir / "record.log", "w", encoding="utf-8")  # noqa: SIM115
     recorder = subprocess.Popen(
-        record_command(run_dir, run_params),
+        record_command(run_dir, run_params, bag_stamps),
         stdout=recorder_log,
         stderr=subprocess.STDOUT,
         start_new_session=True,
@@ -181,6 +194,14 @@ def main(args: list[str] | None = None) -> int:
         help="run each case's four nodes in one process (bringup --composed)",
     )
     parser.add_argument(
+        "--bag-stamps",
+        choices=BAG_STAMPS,
+        default="sim",
+        help="the bags' log times: sim = the /clock when the recorder takes a message "
+        "(as ros2 bag record --use-sim-time; the bag lasts the simulated time), wall = its "
+        "receive time on the system clock (default: sim; custom_data says which)",
+    )
+    parser.add_argument(
         "--grid",
         action="append",
         default=[],
@@ -247,7 +268,15 @@ def main(args: list[str] | None = None) -> int:
         for i, run in enumerate(runs, start=1):
             announce = f"run {i}/{len(runs)} {run.name:<24}"
             summaries.append(
-                run_one(run, sweep_dir, params_file, overrides, announce, options.composed)
+                run_one(
+                    run,
+                    sweep_dir,
+                    params_file,
+                    overrides,
+                    announce,
+                    options.composed,
+                    options.bag_stamps,
+                )
             )
         total = time.monotonic() - started
     except (ParameterError, ExperimentError, DomainClaimError) as error:
