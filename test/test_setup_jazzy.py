@@ -12,7 +12,7 @@ packages built against it (python3-matplotlib 3.6.3 and others). The simulation:
 - a workspace with copies of `sf` and the requirements files, whose .venv was made the way
   `./sf setup` made it before (numpy 2 of its own), and `SF_JAZZY_ROOT=<fake root> ./sf deps`.
 
-Needs PyPI (a few hundred MB of wheels) and takes about two minutes; everything, pip's cache
+Needs PyPI (a few hundred MB of wheels) and takes about three minutes; everything, pip's cache
 included, lives in a temporary directory that is removed afterwards.
 """
 
