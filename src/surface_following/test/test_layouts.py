@@ -220,6 +220,18 @@ def test_foxglove_paths_name_contract_topics_and_message_fields() -> None:
     assert checked >= 8
 
 
+def test_foxglove_series_are_timed_by_header_stamps_of_stamped_messages() -> None:
+    # Header stamps are sim time at the servo step; a sim-time bag's log times follow the
+    # 100 Hz /clock, so they would put ten steps at one time.
+    for config in foxglove_layout()["configById"].values():
+        for path in config.get("paths", []):
+            assert path["timestampMethod"] == "headerStamp", path
+            if not is_reference_line(path["value"]):
+                topic, _ = split_topic(path["value"], ".")
+                fields = message_class(topic.type_name).get_fields_and_field_types()
+                assert fields.get("header") == "std_msgs/Header", f"{topic.name} has no header"
+
+
 def test_foxglove_layout_shows_every_paper_quantity() -> None:
     topics = {
         foxglove_leaf(path)[0].name
