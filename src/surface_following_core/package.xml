@@ -10,6 +10,7 @@
   <test_depend>python3-pybullet</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-mypy</test_depend>
+  <test_depend>python3-scipy</test_depend>  <!-- scipy.signal: the F/T filter's reference -->
 
   <export>
     <build_type>ament_python</build_type>
