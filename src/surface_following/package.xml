@@ -16,6 +16,9 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>  <!-- launch/paper.launch.py -->
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
   <exec_depend>surface_following_core</exec_depend>
   <exec_depend>surface_following_description</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
