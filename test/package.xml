@@ -11,6 +11,12 @@
   <test_depend>surface_following_core</test_depend>
   <test_depend>surface_following_description</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <!-- the ros2cli tier (test_real_ros2.py), skipped where ros2 is not on PATH -->
+  <test_depend>ros2bag</test_depend>
+  <test_depend>ros2launch</test_depend>
+  <test_depend>ros2param</test_depend>
+  <test_depend>rosbag2_interfaces</test_depend>
+  <test_depend>rosbag2_storage_mcap</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
