@@ -55,6 +55,8 @@ class Capture:
     payloads: dict[str, list[bytes]] = field(default_factory=dict)
     returncode: int = 0
     output: str = ""
+    # contract path -> the name the probe subscribed under (its namespace and remappings)
+    names: dict[str, str] = field(default_factory=dict)
 
     def messages(self, topic: str) -> list:
         return [deserialize_message(data, TOPIC_TYPES[topic]) for data in self.payloads[topic]]
@@ -148,26 +150,34 @@ class GraphProbe:
     """A node of the test process capturing every graph topic (raw), spun in a thread.
 
     Its `MatchReporter` lets bringup's ``--wait-ready NAME`` hold the start until the
-    probe's readers have matched.
+    probe's readers have matched. ``naming``: the ``-r`` rules the graph's nodes run with
+    (a namespace, remappings); the probe resolves the contract's names as they do, and its
+    capture is keyed by the contract's paths.
     """
 
-    def __init__(self, name: str = PROBE_NAME) -> None:
+    def __init__(self, name: str = PROBE_NAME, naming: Sequence[str] = ()) -> None:
         self.capture = Capture(payloads={topic: [] for topic in TOPIC_TYPES})
         self._context = rclpy.Context()
         rclpy.init(context=self._context, args=[])
-        self.node = rclpy.create_node(name, context=self._context, start_parameter_services=False)
+        self.node = rclpy.create_node(
+            name,
+            context=self._context,
+            cli_args=["--ros-args", *naming] if naming else None,
+            start_parameter_services=False,
+        )
         # deep readers: a latched topic's depth of 1 would let "running" replace "waiting"
         # before the probe's thread took it
         self._subscriptions = {
             topic: self.node.create_subscription(
                 message_type,
-                topic,
+                topics.relative(topic),
                 self.capture.payloads[topic].append,
                 probe_qos(topic),
                 raw=True,
             )
             for topic, message_type in TOPIC_TYPES.items()
         }
+        self.capture.names = {t: sub.topic_name for t, sub in self._subscriptions.items()}
         MatchReporter(self.node)
         self._executor = EventsExecutor(context=self._context)  # keeps up under load
         self._executor.add_node(self.node)
@@ -216,11 +226,15 @@ def graph_command(
 
 
 def run_graph(
-    overrides: list[str], timeout_s: float = 600.0, bringup_args: Sequence[str] = ()
+    overrides: list[str],
+    timeout_s: float = 600.0,
+    bringup_args: Sequence[str] = (),
+    naming: Sequence[str] = (),
 ) -> Capture:
     """Run `bringup` with ``-p`` overrides (and ``bringup_args``, e.g. ``--composed``)
-    while a probe captures every topic; a completed run's capture holds its end."""
-    probe = GraphProbe()
+    while a probe captures every topic; a completed run's capture holds its end.
+    ``naming``: the probe's ``-r`` rules, those ``bringup_args`` give the graph."""
+    probe = GraphProbe(naming=naming)
     capture = probe.capture
     try:
         result = subprocess.run(

@@ -3,6 +3,13 @@
 The nodes create their publishers and subscriptions with :func:`create_publisher` and
 :func:`create_subscription`, so that a node's endpoint cannot differ from its row of the
 contract in type or QoS.
+
+Names: the contract holds each topic's default path (``/ft_sensor/raw``). A node creates
+its endpoint with the :func:`relative` name (``ft_sensor/raw``), so that the node's
+namespace (``-r __ns:=/robot1``) and remapping rules (``-r /ft_sensor/raw:=/driver/raw``)
+apply as to any ROS node; in the root namespace without rules it is the default path.
+Whoever counts endpoints (the start gates) resolves the names through a node that has the
+same rules (:func:`resolved_gate`).
 """
 
 from __future__ import annotations
@@ -71,6 +78,9 @@ __all__ = [
     "message_type",
     "missing_matches",
     "profile",
+    "relative",
+    "resolved",
+    "resolved_gate",
 ]
 
 MESSAGE_TYPES: dict[str, type] = {
@@ -104,7 +114,7 @@ def profile(name: str) -> QoSProfile:
 
 def create_publisher(node: Node, name: str) -> Publisher:
     """A publisher of topic ``name`` on ``node`` with the contract's type and QoS."""
-    return node.create_publisher(message_type(name), name, profile(name))
+    return node.create_publisher(message_type(name), relative(name), profile(name))
 
 
 def create_subscription(
@@ -118,11 +128,29 @@ def create_subscription(
         qos = QoSProfile(
             history=qos.history, depth=1, reliability=qos.reliability, durability=qos.durability
         )
-    return node.create_subscription(message_type(name), name, callback, qos)
+    return node.create_subscription(message_type(name), relative(name), callback, qos)
 
 
 # topic -> (publishers, subscribers) the four nodes need matched before a run may start
 LOCKSTEP_MATCHES: dict[str, tuple[int, int]] = contract.start_gate()
+# Not relative to a namespace: rclpy's time source listens on /clock, and every process of
+# a run reports its matches on one topic.
+GLOBAL_NAMES = frozenset({CLOCK, MATCHES})
+
+
+def relative(name: str) -> str:
+    """The name a node creates the endpoint (or service) of contract path ``name`` with."""
+    return name if name in GLOBAL_NAMES else name.lstrip("/")
+
+
+def resolved(node: Node, name: str) -> str:
+    """Contract path ``name`` as ``node`` resolves it (its namespace and remapping rules)."""
+    return node.resolve_topic_name(relative(name))
+
+
+def resolved_gate(node: Node, expected: dict[str, tuple[int, int]]) -> dict[str, tuple[int, int]]:
+    """A start gate keyed by contract paths, keyed by the names ``node`` resolves them to."""
+    return {resolved(node, name): matches for name, matches in expected.items()}
 
 
 def missing_matches(node, expected: dict[str, tuple[int, int]]) -> list[str]:

@@ -131,9 +131,10 @@ class ArmSimNode(Node):
         topics.create_subscription(
             self, topics.JOINT_COMMANDS, self._on_command, latest_only=self._deadline is not None
         )
-        self.create_service(Trigger, topics.START_SERVICE, self._on_start)
+        self.create_service(Trigger, topics.relative(topics.START_SERVICE), self._on_start)
         # started by hand: the other nodes' reports say when every lockstep pair matched
         self._reports = MatchReports(self) if self._start_when_matched else None
+        self._gate = topics.resolved_gate(self, topics.LOCKSTEP_MATCHES)
         self._match_timer = self.create_timer(0.05, self._start_if_matched)
         self._report_safety()
 
@@ -143,8 +144,8 @@ class ArmSimNode(Node):
         before) have matched (``matching``), for a settling period."""
         if self._reports is None or self._step >= 0:
             return
-        missing = topics.missing_matches(self, topics.LOCKSTEP_MATCHES) or self._reports.missing(
-            settings.NODE_NAMES, topics.LOCKSTEP_MATCHES
+        missing = topics.missing_matches(self, self._gate) or self._reports.missing(
+            settings.NODE_NAMES, self._gate
         )
         if missing:
             self._matched_polls = 0

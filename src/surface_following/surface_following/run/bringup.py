@@ -28,8 +28,11 @@ from pathlib import Path
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.validate_namespace import validate_namespace
+from rclpy.validate_topic_name import validate_topic_name
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -104,17 +107,20 @@ def start_nodes(
     extra: dict[str, list[str]],
     composed: bool = False,
     prefixes: dict[str, list[str]] | None = None,
+    naming: Sequence[str] = (),
 ) -> list:
     """One process per node, or with ``composed`` the four in one ``container`` process.
 
     ``prefixes[name]`` goes before that node's command (as launch's ``prefix``): e.g.
-    ``ip netns exec arm`` or ``ssh arm-pc`` to start it on another host.
+    ``ip netns exec arm`` or ``ssh arm-pc`` to start it on another host. ``naming``
+    (``-r`` rules, :func:`naming_args`) goes to every node.
     """
     children = []
     for name in ("container",) if composed else NODES:
         command = [*(prefixes or {}).get(name, []), str(executable(name)), "--ros-args"]
         for path in param_files:
             command += ["--params-file", str(path)]
+        command += naming
         command += composed_args(extra, log_dir) if composed else extra.get(name, [])
         log_path = log_dir / f"{name}.log"
         log_file = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in stop()
@@ -210,6 +216,7 @@ def run_graph(
     reporters: Sequence[str] = (),
     composed: bool = False,
     prefixes: dict[str, list[str]] | None = None,
+    naming: Sequence[str] = (),
 ) -> GraphRun:
     """Form the graph, start the scenario, wait until arm_sim finishes; stop everything.
 
@@ -220,18 +227,22 @@ def run_graph(
     their death fails the run like a node's. Any death is noticed within about 50 ms.
     With ``composed`` the four nodes run in one ``container`` process (one executor);
     ``prefixes`` start a node's process through another command (``start_nodes``).
+    ``naming``: ``-r`` rules (namespace, remappings) given to every node and to bringup's
+    own node, through which the start gate's names and the start service are resolved.
     When the nodes have stopped, the ``/dev/shm`` files they mapped and no live process
     maps any more are removed; their names are added to ``shm_seen`` (the caller removes a
     watched process's after stopping it, with ``procstats.remove_unmapped``).
     """
-    expected = {**EXPECTED_MATCHES, **(expected or {})}
     extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
     dds_profile.apply_default()  # before the children start: they inherit it
-    children = start_nodes(param_files, log_dir, extra, composed, prefixes)
+    children = start_nodes(param_files, log_dir, extra, composed, prefixes, naming)
     everyone = [*children, *watched]
     histories = [ProcHistory(c.name, c.process.pid) for c in everyone]
     rclpy.init(args=[])
-    node = rclpy.create_node("bringup", start_parameter_services=False)
+    cli_args = ["--ros-args", *naming] if naming else None
+    node = rclpy.create_node("bringup", cli_args=cli_args, start_parameter_services=False)
+    expected = topics.resolved_gate(node, {**EXPECTED_MATCHES, **(expected or {})})
+    start_service = node.resolve_service_name(topics.relative(topics.START_SERVICE))
     sim_time_ns = [0]
 
     def on_clock(message: Clock) -> None:
@@ -255,13 +266,13 @@ def run_graph(
             for history in histories:
                 history.shm |= mapped_shm(history.pid)
             rclpy.spin_once(node, timeout_sec=0.05)
-        client = node.create_client(Trigger, topics.START_SERVICE)
+        client = node.create_client(Trigger, start_service)
         if not client.wait_for_service(timeout_sec=match_timeout_s):
-            raise BringupError(f"service {topics.START_SERVICE} did not appear")
+            raise BringupError(f"service {start_service} did not appear")
         future = client.call_async(Trigger.Request())
         rclpy.spin_until_future_complete(node, future, timeout_sec=match_timeout_s)
         if future.result() is None or not future.result().success:
-            raise BringupError(f"{topics.START_SERVICE} refused: {future.result()}")
+            raise BringupError(f"{start_service} refused: {future.result()}")
         arm_sim = children[0]
         started = time.monotonic()
         deadline = started + run_timeout_s
@@ -329,6 +340,47 @@ def parse_prefixes(texts: Sequence[str], composed: bool = False) -> dict[str, li
     return prefixes
 
 
+def add_naming_options(parser: argparse.ArgumentParser) -> None:
+    """``--namespace`` and ``--remap``, shared by bringup and experiment."""
+    parser.add_argument(
+        "--namespace",
+        default=None,
+        metavar="NS",
+        help="run every node in namespace NS (e.g. /robot1): its topics become NS/... "
+        "(/clock stays global; docs/interfaces.md)",
+    )
+    parser.add_argument(
+        "--remap",
+        action="append",
+        default=[],
+        metavar="FROM:=TO",
+        help="a remapping rule given to every node, e.g. /ft_sensor/raw:=/driver/ft/raw",
+    )
+
+
+def naming_args(namespace: str | None, remaps: Sequence[str]) -> list[str]:
+    """``--ros-args`` words for a namespace and remapping rules, checked first: a bad name
+    is a BringupError naming it, not a node that dies at start."""
+    words = []
+    if namespace is not None:
+        try:
+            validate_namespace(namespace)
+        except InvalidNamespaceException as error:
+            raise BringupError(f"--namespace {namespace!r}: {error}") from None
+        words += ["-r", f"__ns:={namespace}"]
+    for rule in remaps:
+        source, sep, target = rule.partition(":=")
+        try:
+            if not sep:
+                raise BringupError(f"--remap {rule!r}: expected FROM:=TO")
+            validate_topic_name(source)
+            validate_topic_name(target)
+        except InvalidTopicNameException as error:
+            raise BringupError(f"--remap {rule!r}: {error}") from None
+        words += ["-r", rule]
+    return words
+
+
 def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:
     """Expected matches raised by one subscriber per listed topic."""
     expected: dict[str, tuple[int, int]] = {}
@@ -376,9 +428,11 @@ def main(args: list[str] | None = None) -> int:
         help="start NODE through COMMAND, e.g. arm_sim='ip netns exec arm' (docs/hardware.md)",
     )
     add_pacing_option(parser)
+    add_naming_options(parser)
     options = parser.parse_args(args)
     options.param += pacing_overrides(options.pacing)
     try:
+        naming = naming_args(options.namespace, options.remap)
         params = options.params_file or default_params_file()
         if not params.is_file():
             raise ParameterError(f"parameter file {params} does not exist")
@@ -402,6 +456,7 @@ def main(args: list[str] | None = None) -> int:
             reporters=options.wait_ready,
             composed=options.composed,
             prefixes=parse_prefixes(options.prefix, options.composed),
+            naming=naming,
         )
     except (ParameterError, BringupError, DomainClaimError) as error:
         print(f"bringup: error: {error}", file=sys.stderr)
