@@ -41,6 +41,29 @@ so the bias is the sensor's electrical offset alone and stays valid at any orien
 the tare the pipeline outputs zero wrenches with ``tared=False``; from the next sample on,
 ``tared=True``. The filter starts in the steady state of zero, the mean residual of the
 tare samples, so there is no start transient.
+
+Re-tare
+-------
+:meth:`FtPipeline.request_retare` (the node's ``~/tare`` service) collects the next
+``tare_samples`` samples, again unloaded (the tool may move: each sample's weight is
+removed at its orientation), and then replaces the bias with the same formula. Unlike the
+start tare it never outputs zeros: while it collects, every sample is processed with the
+old bias (``tared=True``), so a controller in the loop sees no drop to zero. The rules:
+
+- **T_ref stays** what the start tare (or the configuration) set; the new bias is the
+  offset at that same ``T_ref``, so ``bias`` before and after compare directly (their
+  difference is the offset's change). Re-deriving ``T_ref`` from the re-tare's mean
+  temperature instead would give the same output (``w − bias − k (T − T_ref)`` depends on
+  ``bias − k T_ref`` only), just another pair of numbers.
+- **The filter is left as it is.** From the sample after the last collected one, the
+  filter's input changes by ``−Δ`` (``Δ = bias_new − bias_old``, per axis), like any step
+  of its input: the output moves to the new value along the low-pass' own step response,
+  ``y = y_old − Δ s[n]`` (linearity), with no discontinuity. Resetting the state to the new
+  steady state would put that step unfiltered into the controller's force.
+- **One at a time**: a request while a tare (start or re-tare) is collecting is refused
+  (``request_retare`` returns False and the running tare goes on unchanged).
+  :meth:`FtPipeline.cancel_retare` drops a running re-tare and keeps the old bias (the
+  node does so when contact begins); :meth:`FtPipeline.reset` starts a start tare afresh.
 """
 
 from __future__ import annotations
@@ -234,6 +257,11 @@ class FtPipeline:
         return None if self._bias is None else np.array(self._bias)
 
     @property
+    def retaring(self) -> bool:
+        """True while a re-tare collects its samples (the output uses the old bias)."""
+        return self._retaring
+
+    @property
     def reference_temperature_c(self) -> float | None:
         """Temperature [°C] of zero drift; None while the tare still has to set it."""
         return self._t_ref
@@ -242,10 +270,36 @@ class FtPipeline:
         """Forget the tare and the filter state; the next samples start a new tare."""
         self._bias: list[float] | None = None
         self._t_ref: float | None = self._config.reference_temperature_c
+        self._retaring = False
+        self._restart_tare_sums()
+        self._filter.reset(0.0)
+
+    def request_retare(self) -> bool:
+        """Re-tare from the next ``tare_samples`` samples (see the module doc, Re-tare).
+
+        Returns:
+            True if the re-tare starts; False, changing nothing, while the start tare or
+            another re-tare is still collecting.
+        """
+        if self._bias is None or self._retaring:
+            return False
+        self._retaring = True
+        self._restart_tare_sums()
+        return True
+
+    def cancel_retare(self) -> bool:
+        """Drop a running re-tare and keep the old bias; False if none was running."""
+        if not self._retaring:
+            return False
+        self._retaring = False
+        self._restart_tare_sums()
+        return True
+
+    def _restart_tare_sums(self) -> None:
+        """Empty the sums a tare collects."""
         self._tare_sum = [0.0] * 6
         self._tare_temperature_sum = 0.0
         self._tare_count = 0
-        self._filter.reset(0.0)
 
     def step(
         self, raw_in_sensor: object, rotation_base_sensor: object, temperature_c: float
@@ -258,7 +312,8 @@ class FtPipeline:
             temperature_c: sensor temperature [°C].
 
         Returns:
-            The processed sample; zero wrenches with ``tared=False`` during the tare.
+            The processed sample; zero wrenches with ``tared=False`` during the start
+            tare; during a re-tare, the output of the old bias.
 
         Raises:
             ShapeError: for a raw sample not (6,) or a rotation not (3, 3).
@@ -296,6 +351,8 @@ class FtPipeline:
                 wrench_in_base=np.zeros(6), wrench_in_sensor_compensated=np.zeros(6), tared=False
             )
 
+        if self._retaring:  # collect the weight-compensated sample; the old bias is used
+            self._accumulate_tare(w, temperature)
         dt = temperature - t_ref
         k = self._k
         for i in range(6):
@@ -318,7 +375,8 @@ class FtPipeline:
         )
 
     def _accumulate_tare(self, residual: list[float], temperature: float) -> None:
-        """Add one weight-compensated tare sample; finish the tare at ``tare_samples``."""
+        """Add one weight-compensated tare sample; finish the tare at ``tare_samples``:
+        set the bias (and ``T_ref`` if unset); a start tare also zeroes the filter."""
         total = self._tare_sum
         for i in range(6):
             total[i] += residual[i]
@@ -331,8 +389,11 @@ class FtPipeline:
         if self._t_ref is None:
             self._t_ref = mean_temperature
         offset = mean_temperature - self._t_ref
+        starting = self._bias is None
         self._bias = [total[i] / count - self._k[i] * offset for i in range(6)]
-        self._filter.reset(0.0)
+        self._retaring = False
+        if starting:
+            self._filter.reset(0.0)
 
     def _rotation(self, rotation_base_sensor: object) -> list[float]:
         """Check ``R_base_sensor`` (shape, finite, orthonormal, det > 0); return 9 floats."""

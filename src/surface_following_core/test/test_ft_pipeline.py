@@ -307,6 +307,128 @@ def test_reset_forgets_tare_and_retares() -> None:
     np.testing.assert_allclose(pipeline.bias, new_bias, rtol=1e-12)
 
 
+# --- re-tare (request_retare) -----------------------------------------------------------
+
+OFFSET_CHANGE = np.array([1.5, -0.8, 4.0, 0.03, 0.07, -0.02])  # the bias moves by this
+
+
+def step_response(config: FtPipelineConfig, samples: int) -> np.ndarray:
+    """``s[n]``, n = 1..samples: the configured low-pass' response to a unit step."""
+    reference = LowPass2(config.sample_rate_hz, config.cutoff_hz, channels=1)
+    return np.array([reference.step(np.ones(1))[0] for _ in range(samples)])
+
+
+def test_retare_is_refused_during_the_start_tare() -> None:
+    config = make_config(tare_samples=5)
+    pipeline = FtPipeline(config)
+    rotation = rot_x(0.4)
+    for _ in range(4):
+        assert pipeline.request_retare() is False
+        assert not pipeline.retaring
+        sample = pipeline.step(raw_from_physics(rotation), rotation, 25.0)
+        np.testing.assert_array_equal(sample.wrench_in_base, np.zeros(6))
+    pipeline.step(raw_from_physics(rotation), rotation, 25.0)  # the 5th: the tare ends
+    assert pipeline.tared
+    assert pipeline.request_retare() is True
+
+
+def test_during_a_retare_the_output_is_that_of_the_old_bias() -> None:
+    config = make_config()
+    rotation = rot_x(0.6)
+    retared = tared_pipeline(config, rotation)
+    twin = tared_pipeline(config, rotation)  # never re-tared
+    raw = raw_from_physics(rotation, 25.0, bias=BIAS + OFFSET_CHANGE)
+    assert retared.request_retare()
+    s = step_response(config, config.tare_samples)
+    for n in range(config.tare_samples):
+        assert retared.retaring
+        sample = retared.step(raw, rotation, 25.0)
+        expected = twin.step(raw, rotation, 25.0)
+        assert sample.tared is True
+        np.testing.assert_array_equal(sample.wrench_in_base, expected.wrench_in_base)
+        # closed form: the filtered step of the offset change, in sensor axes
+        np.testing.assert_allclose(
+            sample.wrench_in_sensor_compensated, OFFSET_CHANGE * s[n], rtol=1e-9, atol=1e-12
+        )
+    assert not retared.retaring
+
+
+def test_after_a_retare_the_output_follows_the_filtered_bias_step_to_zero() -> None:
+    config = make_config()
+    n_tare = config.tare_samples
+    rotation = rot_x(0.6)
+    pipeline = tared_pipeline(config, rotation)
+    raw = raw_from_physics(rotation, 25.0, bias=BIAS + OFFSET_CHANGE)
+    assert pipeline.request_retare()
+    total = n_tare + 2000
+    s = np.concatenate([np.zeros(1), step_response(config, total)])  # s[0] = 0
+    outputs = np.array(
+        [pipeline.step(raw, rotation, 25.0).wrench_in_sensor_compensated for _ in range(total)]
+    )
+    # y[n] = Δ (s[n] − s[n − N]), n = 1..: the new bias enters the filter as a step at N + 1
+    n = np.arange(1, total + 1)
+    expected = np.outer(s[n] - s[np.maximum(n - n_tare, 0)], OFFSET_CHANGE)
+    np.testing.assert_allclose(outputs, expected, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(outputs[-1], np.zeros(6), atol=1e-9)
+    # no jump at the switch: Δ s[1] less the filter's own change, not the whole Δ
+    jump = np.abs(outputs[n_tare] - outputs[n_tare - 1])
+    assert (jump < 0.05 * np.abs(OFFSET_CHANGE)).all()
+
+
+def test_retare_keeps_the_reference_temperature_and_moves_the_bias_by_the_offset_change() -> None:
+    rng = np.random.default_rng(8)
+    config = make_config()
+    pipeline = tared_pipeline(config, np.eye(3), temperature_c=25.0)
+    bias_before = pipeline.bias
+    assert pipeline.request_retare()
+    for _ in range(config.tare_samples):  # moving tool, warmer sensor
+        rotation = random_rotation(rng)
+        raw = raw_from_physics(rotation, 31.0, bias=BIAS + OFFSET_CHANGE)
+        pipeline.step(raw, rotation, 31.0)
+    assert pipeline.reference_temperature_c == pytest.approx(25.0)
+    np.testing.assert_allclose(pipeline.bias - bias_before, OFFSET_CHANGE, atol=1e-12)
+    for temperature in (18.0, 40.0):  # the drift is still removed after the re-tare
+        rotation = random_rotation(rng)
+        raw = raw_from_physics(rotation, temperature, bias=BIAS + OFFSET_CHANGE)
+        sample = settle(pipeline, raw, rotation, temperature)
+        np.testing.assert_allclose(sample.wrench_in_base, np.zeros(6), atol=1e-9)
+
+
+def test_a_retare_request_while_one_collects_is_refused_and_the_first_goes_on() -> None:
+    config = make_config(tare_samples=10)
+    rotation = rot_x(0.3)
+    pipeline = tared_pipeline(config, rotation, temperature_c=SENSOR_BIAS_TEMPERATURE_C)
+    first, second = BIAS + OFFSET_CHANGE, BIAS - OFFSET_CHANGE
+    assert pipeline.request_retare()
+    for index in range(10):
+        if index == 4:
+            assert pipeline.request_retare() is False  # refused: nothing restarts
+        raw = raw_from_physics(
+            rotation, SENSOR_BIAS_TEMPERATURE_C, bias=first if index < 4 else second
+        )
+        pipeline.step(raw, rotation, SENSOR_BIAS_TEMPERATURE_C)
+    # the one re-tare averaged the ten samples since its own request
+    assert not pipeline.retaring
+    np.testing.assert_allclose(pipeline.bias, (4 * first + 6 * second) / 10, atol=1e-12)
+
+
+def test_cancel_retare_keeps_the_old_bias() -> None:
+    config = make_config(tare_samples=10)
+    rotation = rot_x(0.3)
+    pipeline = tared_pipeline(config, rotation)
+    bias_before = pipeline.bias
+    assert pipeline.cancel_retare() is False
+    assert pipeline.request_retare()
+    raw = raw_from_physics(rotation, 25.0, bias=BIAS + OFFSET_CHANGE)
+    for _ in range(5):
+        pipeline.step(raw, rotation, 25.0)
+    assert pipeline.cancel_retare() is True
+    for _ in range(20):
+        pipeline.step(raw, rotation, 25.0)
+    assert not pipeline.retaring
+    np.testing.assert_array_equal(pipeline.bias, bias_before)
+
+
 # --- normal force on the wall ---------------------------------------------------------
 
 
