@@ -7,6 +7,8 @@ it. The start gate must resolve its names through the same rules, or the run wou
 for endpoints that never appear. The probe (`graph_probe`) is given the same rules, so it
 subscribes under the resolved names; bringup waits for its readers (``--wait-subscriber``
 by contract path, resolved by bringup) before the start, so it receives every step.
+The namespaced run also names its frames as a robot's prefixed TF tree would
+(``base_frame``, ``sensor_frame``).
 """
 
 from __future__ import annotations
@@ -21,8 +23,10 @@ from surface_following.graph import conversions, topics
 from surface_following.params import presets
 from surface_following.run.bringup import executable, naming_args
 
+# the namespaced run's frame ids
+FRAMES = {"base_frame": "robot1/base_link", "sensor_frame": "robot1/ft_sensor_link"}
 CASES = {
-    # bringup's words, and where three topics are expected
+    # bringup's words, and where four topics are expected
     "namespace": (
         ("--namespace", "/robot1"),
         {
@@ -49,8 +53,9 @@ def named_run(request) -> tuple[dict[str, str], Capture]:
     words, expected = CASES[request.param]
     namespace = words[1] if words[0] == "--namespace" else None
     remaps = [words[1]] if words[0] == "--remap" else []
+    frames = [f"{key}:={value}" for key, value in FRAMES.items()] if namespace else []
     capture = run_graph(
-        list(presets.SHORT_RUN), bringup_args=words, naming=naming_args(namespace, remaps)
+        [*presets.SHORT_RUN, *frames], bringup_args=words, naming=naming_args(namespace, remaps)
     )
     return expected, capture
 
@@ -92,6 +97,29 @@ def test_the_run_arrives_under_the_resolved_names(named_run) -> None:
     status = np.unique(stamps_ns(capture, topics.SUPERVISOR_STATUS))
     assert status[0] == 0
     assert np.isin(status, np.arange(0, joints[-1] + 1, period_ns)).all()
+
+
+def test_every_message_carries_the_frame_ids_of_its_parameters(named_run) -> None:
+    expected, capture = named_run
+    namespaced = expected[topics.JOINT_STATES].startswith("/robot1/")
+    base = FRAMES["base_frame"] if namespaced else "base_link"
+    sensor = FRAMES["sensor_frame"] if namespaced else "ft_sensor_link"
+    in_sensor = {topics.FT_RAW, topics.FT_TEMPERATURE}
+    in_base = {
+        topics.JOINT_STATES,
+        topics.TRUE_CONTACT,
+        topics.TRUE_TIP,
+        topics.FT_WRENCH,
+        topics.FT_WRENCH_SERVO,
+        topics.WALL_ESTIMATE,
+        topics.JOINT_COMMANDS,
+        topics.DESIRED_TIP,
+        topics.TRACKING_ERROR,
+        topics.NORMAL,
+    }
+    for topic in in_sensor | in_base:
+        frame_ids = {m.header.frame_id for m in capture.messages(topic)}
+        assert frame_ids == {sensor if topic in in_sensor else base}, topic
 
 
 @pytest.mark.parametrize(

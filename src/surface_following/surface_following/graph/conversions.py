@@ -126,10 +126,10 @@ def wrench_values(message: WrenchStamped) -> tuple[int, np.ndarray]:
     return from_time(message.header.stamp), np.array(components)
 
 
-def temperature(stamp_ns: int, celsius: float) -> Temperature:
+def temperature(stamp_ns: int, celsius: float, frame_id: str = SENSOR_FRAME) -> Temperature:
     message = Temperature()
     message.header.stamp = to_time(stamp_ns)
-    message.header.frame_id = SENSOR_FRAME
+    message.header.frame_id = frame_id
     message.temperature = float(celsius)
     return message
 
@@ -150,11 +150,13 @@ def vector3(stamp_ns: int, values: np.ndarray, frame_id: str = "") -> Vector3Sta
     return message
 
 
-def wall_pose(stamp_ns: int, d_m: float, alpha_rad: float) -> PoseStamped:
+def wall_pose(
+    stamp_ns: int, d_m: float, alpha_rad: float, frame_id: str = BASE_FRAME
+) -> PoseStamped:
     """The wall line as a pose: position = its point on the x axis, x axis = its normal."""
     message = PoseStamped()
     message.header.stamp = to_time(stamp_ns)
-    message.header.frame_id = BASE_FRAME
+    message.header.frame_id = frame_id
     message.pose.position.x = float(d_m)
     message.pose.orientation.z = math.sin(alpha_rad / 2.0)
     message.pose.orientation.w = math.cos(alpha_rad / 2.0)

@@ -92,6 +92,7 @@ class ArmSimNode(Node):
         super().__init__("arm_sim", **node_options("arm_sim"))
         values = declare_parameters(self, settings.SHARED + settings.ARM_SIM)
         core = cores.build_arm_sim(values, self.get_name())
+        self._frames = cores.frames(self.get_name(), values)
         self._timing = core.timing
         self._plant = core.plant()
         self._last_step = core.last_step
@@ -378,21 +379,21 @@ class ArmSimNode(Node):
 
     def _publish(self, result: StepResult) -> None:
         """The joint state first: it is all the controller waits for (critical path)."""
-        stamp = result.time_ns
+        stamp, base, sensor = result.time_ns, self._frames.base, self._frames.sensor
         self._joints.publish(
             conversions.joint_state(
-                stamp, result.q_measured_rad, result.qd_measured_radps, result.tau_applied_nm
+                stamp, result.q_measured_rad, result.qd_measured_radps, result.tau_applied_nm, base
             )
         )
         if self._timing.temperature_due(stamp):
             celsius = result.ft_temperature_c[-1] if len(result.ft_temperature_c) else 25.0
-            self._temperature.publish(conversions.temperature(stamp, celsius))
+            self._temperature.publish(conversions.temperature(stamp, celsius, sensor))
         for sample_ns, raw in zip(result.ft_time_ns, result.ft_raw, strict=True):
-            self._raw.publish(conversions.wrench(int(sample_ns), raw, conversions.SENSOR_FRAME))
+            self._raw.publish(conversions.wrench(int(sample_ns), raw, sensor))
         contact = -result.normal_force_n * self._plant.true_wall.normal
         wrench = np.array([*contact, 0.0, 0.0, 0.0, 0.0])
-        self._contact.publish(conversions.wrench(stamp, wrench, conversions.BASE_FRAME))
-        self._tip.publish(conversions.point(stamp, result.tip_position_m))
+        self._contact.publish(conversions.wrench(stamp, wrench, base))
+        self._tip.publish(conversions.point(stamp, result.tip_position_m, base))
         step = stamp // self._timing.servo_period_ns
         if step % self._clock_every_steps == 0 or step == self._last_step:
             self._clock_publisher.publish(conversions.clock(stamp))

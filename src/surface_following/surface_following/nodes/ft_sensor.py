@@ -6,6 +6,10 @@ Subscribes ``/ft_sensor/raw`` (sensor frame), ``/ft_sensor/temperature`` and
 samples stamped at servo steps once more on ``/ft_sensor/wrench_servo`` for the supervisor
 and the controller (which use only those: a servo-rate topic spares them two deliveries of
 three).
+
+``~/tare`` (std_srvs/Trigger) re-tares from the next ``tare_samples`` samples while the
+output keeps the old bias; it follows ``/phase_supervisor/phase`` to refuse in contact
+(:func:`request_tare`) and cancels a running re-tare when the phase leaves FREE.
 """
 
 from __future__ import annotations
@@ -14,6 +18,8 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from surface_following.graph import conversions, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
@@ -22,6 +28,10 @@ from surface_following.params import cores, settings
 from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.ft_pipeline import FtPipeline
 from surface_following_core.kinematics import sensor_rotation
+from surface_following_core.phase import Phase
+
+# The re-tare service (std_srvs/Trigger): /ft_sensor/tare in the root namespace.
+TARE_SERVICE = "~/tare"
 
 
 class FtSensorNode(Node):
@@ -31,6 +41,7 @@ class FtSensorNode(Node):
         super().__init__("ft_sensor", **node_options("ft_sensor"))
         values = declare_parameters(self, settings.SHARED + settings.FT_SENSOR)
         core = cores.build_ft_sensor(values, self.get_name())
+        self._frames = cores.frames(self.get_name(), values)
         self._timing = core.timing
         self._pipeline = FtPipeline(core.pipeline_config)
         self._rotations: StampStore[np.ndarray] = StampStore()
@@ -43,6 +54,19 @@ class FtSensorNode(Node):
         topics.create_subscription(self, topics.JOINT_STATES, self._on_joints)
         topics.create_subscription(self, topics.FT_RAW, self._on_raw)
         topics.create_subscription(self, topics.FT_TEMPERATURE, self._on_temperature)
+        self._phase: str | None = None  # the supervisor's latest phase; None before a run
+        topics.create_subscription(self, topics.PHASE, self._on_phase)
+        self.create_service(Trigger, TARE_SERVICE, self._on_tare)
+
+    def _on_phase(self, message: String) -> None:
+        self._phase = message.data
+        if self._phase != Phase.FREE and self._pipeline.cancel_retare():
+            self.get_logger().warning(f"re-tare cancelled in {self._phase}: the old bias stays")
+
+    def _on_tare(self, _request: Trigger.Request, response: Trigger.Response):
+        response.success, response.message = request_tare(self._pipeline, self._phase)
+        self.get_logger().info(f"tare request: {response.message}")
+        return response
 
     def _on_temperature(self, message: Temperature) -> None:
         self._temperatures.put(conversions.from_time(message.header.stamp), message.temperature)
@@ -66,7 +90,7 @@ class FtSensorNode(Node):
         self._drain()
 
     def _answer(self, stamp_ns: int, wrench_in_base: np.ndarray) -> None:
-        message = conversions.wrench(stamp_ns, wrench_in_base, conversions.BASE_FRAME)
+        message = conversions.wrench(stamp_ns, wrench_in_base, self._frames.base)
         self._answers.put(stamp_ns, message)
         self._publish(stamp_ns, message)
 
@@ -86,10 +110,36 @@ class FtSensorNode(Node):
             if rotation is None or temperature_c is None:
                 return
             self._pending.pop(0)
+            retaring = self._pipeline.retaring
             result = self._pipeline.step(raw, rotation, temperature_c)
+            if retaring and not self._pipeline.retaring:
+                self._log_retare_done(stamp_ns)
             self._answer(stamp_ns, result.wrench_in_base)
             self._rotations.drop_before(step_ns)
             self._temperatures.drop_before(temperature_ns)
+
+    def _log_retare_done(self, stamp_ns: int) -> None:
+        bias = np.round(self._pipeline.bias, 4).tolist()
+        self.get_logger().info(f"re-tare done at sample {stamp_ns} ns: bias [N, N·m] {bias}")
+
+
+def request_tare(pipeline: FtPipeline, phase: str | None) -> tuple[bool, str]:
+    """Start a re-tare of ``pipeline`` if the run allows it; ``(success, message)`` of the
+    ``~/tare`` Trigger.
+
+    Accepted only once the start tare is done, while no re-tare is collecting, and with
+    the tool free: phase FREE, or no phase yet (no run has started). Refused in contact or
+    in a stop (TRANSITION, CONSTRAINED, SAFE_STOP): the samples would hold contact force.
+    """
+    samples = pipeline.config.tare_samples
+    if not pipeline.tared:
+        return False, f"refused: the start tare is still collecting its {samples} samples"
+    if phase is not None and phase != Phase.FREE:
+        return False, f"refused in phase {phase}: a tare needs the tool free (phase FREE)"
+    if not pipeline.request_retare():
+        return False, f"refused: a re-tare is already collecting its {samples} samples"
+    seconds = samples / pipeline.config.sample_rate_hz
+    return True, f"re-taring from the next {samples} samples ({seconds:.3g} s)"
 
 
 def main(args: list[str] | None = None) -> int:

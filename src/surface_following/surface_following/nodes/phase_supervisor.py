@@ -35,6 +35,7 @@ class PhaseSupervisorNode(Node):
         super().__init__("phase_supervisor", **node_options("phase_supervisor"))
         values = declare_parameters(self, settings.SHARED + settings.PHASE_SUPERVISOR)
         self._supervisor = cores.build_phase_supervisor(values, self.get_name()).supervisor
+        self._base_frame = cores.frames(self.get_name(), values).base
         self._joints: StampStore[conversions.JointSample] = StampStore()
         self._wrenches: StampStore[np.ndarray] = StampStore()
         self._answers: RecentAnswers[DiagnosticArray] = RecentAnswers()
@@ -85,7 +86,9 @@ class PhaseSupervisorNode(Node):
     def _publish_phase_and_wall(self, stamp_ns: int) -> None:
         self._phase.publish(String(data=self._supervisor.phase.value))
         wall = self._supervisor.geometry.wall
-        self._wall.publish(conversions.wall_pose(stamp_ns, wall.d_m, wall.alpha_rad))
+        self._wall.publish(
+            conversions.wall_pose(stamp_ns, wall.d_m, wall.alpha_rad, self._base_frame)
+        )
 
 
 def main(args: list[str] | None = None) -> int:

@@ -44,6 +44,7 @@ class SurfaceControllerNode(Node):
         super().__init__("surface_controller", **node_options("surface_controller"))
         values = declare_parameters(self, settings.SHARED + settings.SURFACE_CONTROLLER)
         core = cores.build_surface_controller(values, self.get_name())
+        self._base_frame = cores.frames(self.get_name(), values).base
         self._timing = core.timing
         self._servo = core.servo
         self._max_age_ns = core.max_input_age_ns  # None: lockstep
@@ -148,14 +149,17 @@ class SurfaceControllerNode(Node):
         super().destroy_node()
 
     def _publish(self, stamp_ns: int, out) -> None:
-        self._command.publish(conversions.joint_state(stamp_ns, out.q_d, out.qd_d, out.tau_nm))
-        self._desired.publish(conversions.point(stamp_ns, out.x_d))
+        base = self._base_frame
+        self._command.publish(
+            conversions.joint_state(stamp_ns, out.q_d, out.qd_d, out.tau_nm, base)
+        )
+        self._desired.publish(conversions.point(stamp_ns, out.x_d, base))
         self._tracking.publish(
-            conversions.joint_state(stamp_ns, out.e, out.e_v, out.tau_unsaturated_nm)
+            conversions.joint_state(stamp_ns, out.e, out.e_v, out.tau_unsaturated_nm, base)
         )
         self._beta.publish(conversions.vector3(stamp_ns, out.beta_hat))
         normal = np.array([out.normal_position_error_m, out.normal_force_n, float(out.saturated)])
-        self._normal.publish(conversions.vector3(stamp_ns, normal, conversions.BASE_FRAME))
+        self._normal.publish(conversions.vector3(stamp_ns, normal, base))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -36,6 +36,24 @@ def timing(node: str, values: Mapping[str, Any]) -> LockstepTiming:
     return settings.core_config(node, lambda: settings.timing(values))
 
 
+@dataclass(frozen=True)
+class Frames:
+    """The frame ids a node stamps its messages with."""
+
+    base: str
+    sensor: str
+
+
+def frames(node: str, values: Mapping[str, Any]) -> Frames:
+    """``base_frame`` and ``sensor_frame`` (every node; they must differ)."""
+    if values["base_frame"] == values["sensor_frame"]:
+        raise ParameterError(
+            f"node '{node}': base_frame and sensor_frame are both {values['base_frame']!r}; "
+            "the sensor's frame must differ from the base's"
+        )
+    return Frames(values["base_frame"], values["sensor_frame"])
+
+
 def trajectory(node: str, values: Mapping[str, Any]) -> CdabcTrajectory:
     """The CDABC trajectory on the arm for the nominal wall; the error names the wall."""
     try:

@@ -59,6 +59,7 @@ class ParameterSpec:
         description: one sentence, unit included.
         low, high: inclusive range for numbers (and every element of a float list).
         choices: allowed values of a string parameter.
+        pattern: regular expression a string parameter must match in full.
     """
 
     name: str
@@ -67,6 +68,7 @@ class ParameterSpec:
     low: float | None = None
     high: float | None = None
     choices: tuple[str, ...] | None = None
+    pattern: str | None = None
 
     @property
     def kind(self) -> type:
@@ -133,6 +135,8 @@ class ParameterSpec:
                 )
         if self.choices is not None and value not in self.choices:
             raise ParameterError(f"{where} = {value!r} is not one of {list(self.choices)}")
+        if self.pattern is not None and re.fullmatch(self.pattern, value) is None:
+            raise ParameterError(f"{where} = {value!r} does not match {self.pattern}")
         return value
 
 

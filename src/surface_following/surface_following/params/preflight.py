@@ -52,6 +52,7 @@ def check_values(values: Mapping[str, Mapping[str, Any]]) -> None:
     merge.agree_on_shared(values)
     import_pybullet_quietly()
     for node, own in values.items():
+        cores.frames(node, own)
         cores.BUILDERS[node](own, node)
 
 

@@ -27,10 +27,13 @@ from surface_following_core.constraint import Wall
 from surface_following_core.control import ControlGains
 from surface_following_core.errors import SurfaceFollowingError
 from surface_following_core.ft_pipeline import FtPipelineConfig
+from surface_following_core.names import BASE_FRAME, SENSOR_FRAME
 from surface_following_core.phase import PhaseConfig
 from surface_following_core.trajectory import TrajectoryConfig
 
 S = ParameterSpec
+# A tf2 frame id: no leading slash (ROS 2), segments of letters, digits and underscores.
+FRAME_ID = r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*"
 
 SHARED = (
     S("servo_rate_hz", 1000.0, "Servo (control) rate [Hz].", 100.0, 10000.0),
@@ -49,6 +52,18 @@ SHARED = (
         1000.0,
     ),
     S("mode", "transition", "Contact transition strategy.", choices=("transition", "direct")),
+    S(
+        "base_frame",
+        BASE_FRAME,
+        "Frame id of the arm's fixed base: joint states, tip, wall and the rotated wrench.",
+        pattern=FRAME_ID,
+    ),
+    S(
+        "sensor_frame",
+        SENSOR_FRAME,
+        "Frame id of the F/T sensor, where raw wrenches and the temperature are measured.",
+        pattern=FRAME_ID,
+    ),
     S(
         "pacing",
         "lockstep",
@@ -86,6 +101,13 @@ SHARED = (
     S("ab_duration_s", 1.5, "Duration of the slide AB [s].", 0.05, 60.0),
     S("bc_duration_s", 0.8, "Duration of BC [s].", 0.05, 60.0),
     S("elbow", "right", "Inverse-kinematics branch (right: q2 > 0).", choices=("right", "left")),
+    S(
+        "diagnostics_period_s",
+        1.0,
+        "Period of each node's summary on /diagnostics, on the steady clock [s].",
+        0.05,
+        60.0,
+    ),
 )
 
 T = TypeVar("T")

@@ -51,6 +51,25 @@ def test_ft_rate_below_the_servo_rate_is_inconsistent() -> None:
     assert "ft_rate_hz=500.0 must be an integer multiple (>= 1) of servo_rate_hz=1000.0" in message
 
 
+@pytest.mark.parametrize("frame", ["/base_link", "base link", "", "robot1//base"])
+def test_a_frame_id_that_is_not_a_tf2_name_is_refused(frame: str) -> None:
+    message = error_of([PAPER], [f"base_frame:={frame!r}"])
+    assert f"'base_frame' of node 'arm_sim' = {frame!r} does not match" in message
+
+
+def test_a_prefixed_frame_id_passes_and_reaches_every_node() -> None:
+    overrides = ["base_frame:=robot1/base_link", "sensor_frame:=robot1/ati_mini45"]
+    preflight.check([PAPER], overrides)
+    values = merge.resolve([PAPER], overrides)
+    assert {v["base_frame"] for v in values.values()} == {"robot1/base_link"}
+    assert {v["sensor_frame"] for v in values.values()} == {"robot1/ati_mini45"}
+
+
+def test_the_sensor_frame_equal_to_the_base_frame_is_refused() -> None:
+    message = error_of([PAPER], ["sensor_frame:=base_link"])
+    assert "base_frame and sensor_frame are both 'base_link'" in message
+
+
 def test_a_wall_out_of_reach_names_the_wall_and_the_reach() -> None:
     message = error_of([PAPER], ["wall_d_m:=1.5"])
     assert "out of reach" in message
