@@ -329,7 +329,11 @@ class _FtSensor(_Worker):
             topics.JOINT_STATES: self._on_joints,
             topics.FT_RAW: self._on_raw,
             topics.FT_TEMPERATURE: self._on_temperature,
+            topics.PHASE: self._on_phase,
         }
+
+    def _on_phase(self, _message: Any) -> None:
+        self.received[topics.PHASE] += 1  # the node keeps it for its tare service
 
     def _on_temperature(self, message: Any) -> None:
         self.received[topics.FT_TEMPERATURE] += 1

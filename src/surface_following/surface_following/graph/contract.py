@@ -149,7 +149,16 @@ TOPICS: tuple[Topic, ...] = (
         (SURFACE_CONTROLLER,),
         gates_start=True,
     ),
-    Topic(PHASE, "std_msgs/msg/String", "latched", PHASE_SUPERVISOR, "change", in_bag="optional"),
+    Topic(
+        PHASE,
+        "std_msgs/msg/String",
+        "latched",
+        PHASE_SUPERVISOR,
+        "change",
+        (FT_SENSOR,),  # its ~/tare refuses in contact
+        gates_start=True,
+        in_bag="optional",
+    ),
     Topic(WALL_ESTIMATE, "geometry_msgs/msg/PoseStamped", "latched", PHASE_SUPERVISOR, "change"),
     Topic(
         JOINT_COMMANDS,
