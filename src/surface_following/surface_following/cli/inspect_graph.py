@@ -7,6 +7,7 @@ its failures to exit codes.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -21,6 +22,7 @@ from rclpy.qos import (
     QoSProfile,
     QoSReliabilityPolicy,
 )
+from rclpy.signals import SignalHandlerOptions
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from surface_following.cli.inspect_values import InspectError
@@ -125,7 +127,7 @@ def wait_for_topic(
                 f"topic {topic} did not appear within {timeout_s:g} s; "
                 f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} has: {listing}"
             )
-        rclpy.spin_once(node, timeout_sec=0.05)
+        spin(node)
 
 
 def settle_graph(node: Node, max_s: float, quiet_s: float = 1.0) -> list[TopicRow]:
@@ -139,7 +141,7 @@ def settle_graph(node: Node, max_s: float, quiet_s: float = 1.0) -> list[TopicRo
     seen: tuple = ()
     rows: list[TopicRow] = []
     while True:
-        rclpy.spin_once(node, timeout_sec=0.05)
+        spin(node)
         rows = graph_rows(node, include_hidden=True)
         signature = tuple((r.name, r.types, len(r.publishers), len(r.subscribers)) for r in rows)
         now = time.monotonic()
@@ -149,11 +151,37 @@ def settle_graph(node: Node, max_s: float, quiet_s: float = 1.0) -> list[TopicRo
             return rows
 
 
+_signals_received: list[int] = []
+
+
+def _note_signal(signum: int, _frame: object) -> None:
+    _signals_received.append(signum)
+
+
+def spin(node: Node, timeout_s: float = 0.05) -> None:
+    """``rclpy.spin_once``, then KeyboardInterrupt if SIGINT or SIGTERM has arrived.
+
+    Every loop of the tools spins through here, so a signal ends a tool within one
+    ``timeout_s`` [s]. The handlers only note the signal: an exception raised inside a
+    handler can land in rclpy's C++ code, which turns it into a RuntimeError.
+    """
+    rclpy.spin_once(node, timeout_sec=timeout_s)
+    if _signals_received:
+        raise KeyboardInterrupt(signal.Signals(_signals_received[0]).name)
+
+
 def run_tool(tool: str, body: Callable[[Node], int]) -> int:
-    """Init rclpy, run ``body`` with a hidden node, map errors to exit codes."""
-    rclpy.init(args=[])
+    """Init rclpy, run ``body`` with a hidden node, map errors to exit codes.
+
+    SIGINT and SIGTERM end the tool at its next :func:`spin` (exit 130). rclpy's own
+    handlers are not installed: they shut the context down at once, and whatever rclpy
+    call came next (the tool busy with messages, not waiting) failed with an RCLError.
+    """
+    _signals_received.clear()
+    previous = {s: signal.signal(s, _note_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
     try:
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node(_node_name(), start_parameter_services=False, enable_rosout=False)
         return body(node)
     except InspectError as error:
@@ -165,3 +193,5 @@ def run_tool(tool: str, body: Callable[[Node], int]) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

@@ -7,8 +7,9 @@ from the graph and the QoS from what the publishers offer. ``hz TOPIC`` ≈ ``ro
 average rate and the min/max/std of the period over a sliding window, from receive times
 (or from header stamps with ``--use-header-stamp``).
 
-Exit codes: 0 done, 1 a topic that did not appear or messages that did not arrive in time,
-2 a usage error, 130 interrupted.
+Each line is flushed as it is printed, so a pipe or a file gets it at once. Exit codes: 0
+done, 1 a topic that did not appear or messages that did not arrive in time, 2 a usage
+error, 130 interrupted (SIGINT or SIGTERM, without a traceback).
 
 This module holds the three tools (arguments, the loop of each); their helpers are in
 :mod:`.inspect_values` (message types, YAML, field paths, stamps, rates) and
@@ -24,7 +25,6 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-import rclpy
 from rclpy.node import Node
 
 from surface_following.cli.inspect_graph import (
@@ -37,6 +37,7 @@ from surface_following.cli.inspect_graph import (
     reader_qos,
     run_tool,
     settle_graph,
+    spin,
     wait_for_topic,
 )
 from surface_following.cli.inspect_values import (
@@ -225,7 +226,7 @@ def echo_main(args: list[str] | None = None) -> int:
                     f"received {printed} of {limit} message(s) on {topic} "
                     f"within {options.max_wait:g} s"
                 )
-            rclpy.spin_once(node, timeout_sec=0.05)
+            spin(node)
         return EXIT_OK
 
     return run_tool("echo", body)
@@ -318,18 +319,23 @@ def hz_main(args: list[str] | None = None) -> int:
                 )
             if now >= next_report:
                 stats = window.stats()
-                print(stats.format() if stats and received > reported else "no new messages")
-                sys.stdout.flush()
+                _print_line(stats.format() if stats and received > reported else "no new messages")
                 reported = received
                 next_report = now + 1.0
-            rclpy.spin_once(node, timeout_sec=0.05)
+            spin(node)
         stats = window.stats()
         if stats is None:
             raise InspectError(f"{received} message(s) on {topic} give no rate")
-        print(stats.format(), flush=True)
+        _print_line(stats.format())
         return EXIT_OK
 
     return run_tool("hz", body)
+
+
+def _print_line(text: str) -> None:
+    """``text`` and its newline, flushed: a pipe or a file gets the line now."""
+    sys.stdout.write(text + "\n")
+    sys.stdout.flush()
 
 
 # --- argument types ---
