@@ -51,6 +51,12 @@ def mapped_shm(pid: int) -> set[str]:
     }
 
 
+def mapped_by_any_process() -> set[str]:
+    """The /dev/shm files some live process of the machine maps now."""
+    pids = [int(entry.name) for entry in Path("/proc").iterdir() if entry.name.isdigit()]
+    return set().union(*(mapped_shm(pid) for pid in pids))
+
+
 @pytest.fixture(scope="module")
 def soak(tmp_path_factory):
     sweep = tmp_path_factory.mktemp("soak")
@@ -78,7 +84,10 @@ def soak(tmp_path_factory):
         running.clear()
         watcher.join()
     seen = {name for name in seen if name.startswith(("fastrtps_", "sem.fastrtps_"))}
-    left = {name for name in seen if (SHM / name).exists()}
+    # a file another live process maps is not the run's to remove: Fast DDS's port
+    # segments (fastrtps_port7000) are shared by every participant of the host that
+    # listens on that port, e.g. another run on another domain
+    left = {name for name in seen if (SHM / name).exists()} - mapped_by_any_process()
     return summary, sweep, seen, left
 
 
