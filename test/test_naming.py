@@ -13,12 +13,17 @@ The namespaced run also names its frames as a robot's prefixed TF tree would
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
 from graph_probe import Capture, run_graph
 
+from surface_following import bags
+from surface_following.bags.format import TOPIC_NAMES_KEY
 from surface_following.graph import conversions, topics
 from surface_following.params import presets
 from surface_following.run.bringup import executable, naming_args
@@ -138,3 +143,38 @@ def test_a_bad_name_is_refused_before_anything_starts(words: list[str], message:
     assert message in done.stderr
     assert "Traceback" not in done.stderr
     assert "ROS_DOMAIN_ID" not in done.stdout  # refused before a domain was claimed
+
+
+# ------------------------------------------------------------------ a recorded run
+
+
+@pytest.fixture(scope="module")
+def namespaced_bag(tmp_path_factory) -> Path:
+    """One short `experiment` run under ``/robot1`` with the raw F/T remapped too."""
+    out = tmp_path_factory.mktemp("named_bags")
+    command = [str(executable("experiment")), "--zeta-mm", "0", "--modes", "direct"]
+    command += ["--cycles", "1", "--no-report", "--bags", str(out), "--name", "named"]
+    command += ["--namespace", "/robot1", "--remap", "ft_sensor/raw:=/driver/ft/raw"]
+    for override in presets.QUICK_SEGMENTS:
+        command += ["-p", override]
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID")  # the experiment claims a domain of its own
+    done = subprocess.run(command, capture_output=True, text=True, timeout=900, env=env)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return out / "named" / "zeta_0mm_direct"
+
+
+def test_the_recorder_records_the_resolved_names(namespaced_bag) -> None:
+    with bags.open_bag(namespaced_bag) as bag:
+        recorded = set(bag.topics)
+        names = json.loads(bag.custom_data[TOPIC_NAMES_KEY])
+    assert {"/robot1/joint_states", "/driver/ft/raw", "/clock"} <= recorded
+    assert not {topics.JOINT_STATES, topics.FT_RAW} & recorded
+    assert names[topics.FT_RAW] == "/driver/ft/raw"
+    assert names[topics.SUPERVISOR_STATUS] == "/robot1/phase_supervisor/status"
+
+
+def test_the_loader_reads_the_namespaced_bag_under_the_contract_paths(namespaced_bag) -> None:
+    run = bags.load_run(namespaced_bag)  # refuses a run with a gap or a missing topic
+    assert len(run.joint_states.stamp_ns) == len(run.joint_commands.stamp_ns)
+    assert run.joint_states.stamp_ns[0] == 0

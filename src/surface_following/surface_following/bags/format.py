@@ -46,6 +46,9 @@ PARAMS_FILES_KEY = CUSTOM_PREFIX + "params_files"  # the parameter files' names,
 CUSTOM_DATA_RECORD = CUSTOM_PREFIX + "custom_data"
 # key of a bag rebuilt by ``bag repair`` (its value says what was recovered)
 REPAIRED_KEY = CUSTOM_PREFIX + "repaired"
+# JSON {contract path: recorded name} when the graph ran under a namespace or remapping
+# rules (experiment --namespace/--remap); the loader reads each topic under its path.
+TOPIC_NAMES_KEY = CUSTOM_PREFIX + "topic_names"
 # The run's parameter file: ``experiment`` writes the run's merged values into it and
 # records with ``--params-file params.yaml``; the recorder copies it into the bag directory
 # (the loader's sidecar) and stores its text under PARAMS_KEY.

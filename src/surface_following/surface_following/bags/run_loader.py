@@ -16,6 +16,8 @@ then read up to its first incomplete record.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from types import MappingProxyType
@@ -24,8 +26,13 @@ from typing import Any
 import numpy as np
 
 from surface_following.bags.decode import Decoder, clock_stamp_ns
-from surface_following.bags.errors import MissingTopicError, TopicTypeError, TruncatedBagError
-from surface_following.bags.format import REPAIRED_KEY
+from surface_following.bags.errors import (
+    BagError,
+    MissingTopicError,
+    TopicTypeError,
+    TruncatedBagError,
+)
+from surface_following.bags.format import REPAIRED_KEY, TOPIC_NAMES_KEY
 from surface_following.bags.reader import open_bag
 from surface_following.bags.run_data import (
     REQUIRED_TOPICS,
@@ -65,11 +72,25 @@ def _read(
             reason = f"repaired by `bag repair` ({custom[REPAIRED_KEY]})"
             if not accept_truncated:
                 raise TruncatedBagError(f"{path}: truncated bag: {reason}")
-        types = {name: topic.msgtype for name, topic in bag.topics.items()}
-        messages: dict[str, list[tuple[int, bytes]]] = {name: [] for name in bag.topics}
+        path_of = contract_paths(custom)
+        types = {path_of(name): topic.msgtype for name, topic in bag.topics.items()}
+        messages: dict[str, list[tuple[int, bytes]]] = {path_of(name): [] for name in bag.topics}
         for message in bag.messages():
-            messages[message.topic].append((message.stamp_ns, bytes(message.data)))
+            messages[path_of(message.topic)].append((message.stamp_ns, bytes(message.data)))
     return custom, types, messages, reason
+
+
+def contract_paths(custom: dict[str, str]) -> Callable[[str], str]:
+    """Recorded name → the contract's path (the same name unless the run was recorded
+    under a namespace or remapping rules, :data:`TOPIC_NAMES_KEY`)."""
+    try:
+        recorded = json.loads(custom.get(TOPIC_NAMES_KEY, "{}"))
+    except json.JSONDecodeError as error:
+        raise BagError(f"custom_data {TOPIC_NAMES_KEY} is not JSON: {error}") from None
+    if not isinstance(recorded, dict):
+        raise BagError(f"custom_data {TOPIC_NAMES_KEY} is not a mapping: {recorded!r}")
+    path_of = {name: path for path, name in recorded.items()}
+    return lambda name: path_of.get(name, name)
 
 
 def incompleteness(run: RunData) -> str | None:

@@ -77,6 +77,7 @@ from surface_following.bags import (
     PARAMS_FILES_KEY,
     RECORD_COMMAND_KEY,
     STAMP_CLOCK_KEY,
+    TOPIC_NAMES_KEY,
     VERSION_KEY,
     BagError,
     BagWriter,
@@ -128,14 +129,15 @@ def default_output(now: datetime.datetime | None = None) -> Path:
 
 
 def parse_custom_data(items: Sequence[str]) -> dict[str, str]:
-    """``KEY=VALUE`` strings; keys starting with ``surface_following.`` are reserved."""
+    """``KEY=VALUE`` strings; keys starting with ``surface_following.`` are reserved, but
+    for the map of topic names a caller that resolved them gives (``experiment``)."""
     data: dict[str, str] = {}
     for item in items:
         key, sep, value = item.partition("=")
         key = key.strip()
         if not sep or not key:
             raise RecordError(f"--custom-data {item!r} must be written KEY=VALUE")
-        if key.startswith(CUSTOM_PREFIX):
+        if key.startswith(CUSTOM_PREFIX) and key != TOPIC_NAMES_KEY:
             raise RecordError(f"--custom-data key {key!r}: the prefix {CUSTOM_PREFIX} is reserved")
         data[key] = value
     return data

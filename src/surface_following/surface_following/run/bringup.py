@@ -381,6 +381,28 @@ def naming_args(namespace: str | None, remaps: Sequence[str]) -> list[str]:
     return words
 
 
+def resolved_names(naming: Sequence[str], names: Sequence[str]) -> dict[str, str]:
+    """Contract path → the name the graph's nodes resolve it to with ``naming`` (the same
+    rules on a short-lived node of a context of its own)."""
+    if not naming:
+        return {name: name for name in names}
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[])
+    try:
+        node = rclpy.create_node(
+            "naming",
+            context=context,
+            cli_args=["--ros-args", *naming],
+            start_parameter_services=False,
+        )
+        try:
+            return {name: topics.resolved(node, name) for name in names}
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def extra_subscribers(topic_names: Sequence[str]) -> dict[str, tuple[int, int]]:
     """Expected matches raised by one subscriber per listed topic."""
     expected: dict[str, tuple[int, int]] = {}

@@ -15,10 +15,12 @@ pool or on a Dask scheduler, into ``bags/<sweep>/grid/`` (see ``surface_followin
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -26,6 +28,7 @@ from pathlib import Path
 import yaml
 
 from surface_following import __version__
+from surface_following.bags import TOPIC_NAMES_KEY
 from surface_following.graph import dds_profile, topics
 from surface_following.params import preflight
 from surface_following.params.overrides import add_override_options, overrides_yaml, parse_override
@@ -34,11 +37,14 @@ from surface_following.run import grid
 from surface_following.run.bringup import (
     BringupError,
     Child,
+    add_naming_options,
     add_pacing_option,
     default_params_file,
     executable,
     extra_subscribers,
+    naming_args,
     pacing_overrides,
+    resolved_names,
     run_graph,
 )
 from surface_following.run.inprocess import values_from_params_file
@@ -74,14 +80,21 @@ def plan(zetas: list[float], modes: list[str]) -> list[Run]:
     return [Run(float(zeta), mode) for zeta in zetas for mode in modes]
 
 
-def record_command(run_dir: Path, params_file: Path, bag_stamps: str = "sim") -> list[str]:
+def record_command(
+    run_dir: Path, params_file: Path, bag_stamps: str = "sim", naming: Sequence[str] = ()
+) -> list[str]:
     """The recorder of one run. ``bag_stamps``: ``sim`` stamps each message with the
     latest ``/clock`` when it is taken (≡ ``ros2 bag record --use-sim-time``), so the bag
-    lasts the simulated time; ``wall``: its DDS receive time on the system clock."""
+    lasts the simulated time; ``wall``: its DDS receive time on the system clock.
+    ``naming``: the graph's ``-r`` rules; the recorder takes the names they resolve to and
+    stores the contract path of each (:data:`TOPIC_NAMES_KEY`) for the loader."""
     if bag_stamps not in BAG_STAMPS:
         raise ExperimentError(f"bag_stamps {bag_stamps!r} must be one of {BAG_STAMPS}")
     command = [str(executable("record")), "-o", str(run_dir), "--params-file", str(params_file)]
-    command += RECORDED
+    names = resolved_names(naming, RECORDED)
+    command += list(names.values())
+    if any(path != name for path, name in names.items()):
+        command += ["--custom-data", f"{TOPIC_NAMES_KEY}={json.dumps(names, sort_keys=True)}"]
     if bag_stamps == "sim":
         command += ["--ros-args", "-p", "use_sim_time:=true"]
     return command
@@ -106,11 +119,13 @@ def run_one(
     announce: str,
     composed: bool = False,
     bag_stamps: str = "sim",
+    naming: Sequence[str] = (),
 ) -> dict:
     """Run one case with a recorder; return its summary (wall time, sim time).
 
     ``composed``: the four nodes in one ``container`` process (``bringup --composed``);
-    ``bag_stamps``: the bag's log times (:func:`record_command`)."""
+    ``bag_stamps``: the bag's log times (:func:`record_command`); ``naming``: a namespace
+    and remapping rules for every node (``bringup.naming_args``)."""
     run_dir = sweep_dir / run.name
     if run_dir.exists():
         raise ExperimentError(f"{run_dir} already exists; choose another --name")
@@ -125,7 +140,7 @@ def run_one(
     override_file.write_text(yaml.safe_dump(overrides_yaml(all_overrides)))
     recorder_log = open(log_dir / "record.log", "w", encoding="utf-8")  # noqa: SIM115
     recorder = subprocess.Popen(
-        record_command(run_dir, run_params, bag_stamps),
+        record_command(run_dir, run_params, bag_stamps, naming),
         stdout=recorder_log,
         stderr=subprocess.STDOUT,
         start_new_session=True,
@@ -155,6 +170,7 @@ def run_one(
             watched=[Child("record", recorder, log_dir / "record.log", recorder_log)],
             shm_seen=shm_seen,
             composed=composed,
+            naming=naming,
         )
     except BringupError as error:
         raise ExperimentError(f"run {run.name}: {error}") from error
@@ -188,6 +204,7 @@ def main(args: list[str] | None = None) -> int:
     add_override_options(parser, " in every run (e.g. da_duration_s:=0.4)")
     parser.add_argument("--no-report", action="store_true", help="skip the report")
     add_pacing_option(parser)
+    add_naming_options(parser)
     parser.add_argument(
         "--composed",
         action="store_true",
@@ -248,6 +265,8 @@ def main(args: list[str] | None = None) -> int:
     name = options.name or datetime.now(UTC).strftime("sweep_%Y%m%d_%H%M%S")
     sweep_dir = options.bags / name
     if options.grid:
+        if options.namespace is not None or options.remap:
+            parser.error("--namespace and --remap name the graph's topics; --grid runs no graph")
         return grid_main(options, sweep_dir)
     options.zeta_mm = [0.0, 2.5, 5.0] if options.zeta_mm is None else options.zeta_mm
     options.modes = list(MODES) if options.modes is None else options.modes
@@ -256,6 +275,7 @@ def main(args: list[str] | None = None) -> int:
         if not params_file.is_file():
             raise ParameterError(f"parameter file {params_file} does not exist")
         overrides = [*options.param, f"cycles:={options.cycles}"]
+        naming = naming_args(options.namespace, options.remap)
         runs = plan(options.zeta_mm, options.modes)
         for run in runs:  # every run's configuration, before anything starts
             preflight.check([params_file], [*overrides, *run.overrides()])
@@ -276,10 +296,11 @@ def main(args: list[str] | None = None) -> int:
                     announce,
                     options.composed,
                     options.bag_stamps,
+                    naming,
                 )
             )
         total = time.monotonic() - started
-    except (ParameterError, ExperimentError, DomainClaimError) as error:
+    except (ParameterError, ExperimentError, DomainClaimError, BringupError) as error:
         print(f"\nexperiment: error: {error}", file=sys.stderr)
         return 1
     print(f"{'run':<26} {'sim s':>7} {'wall s':>7} {'RTF':>5}")
