@@ -118,7 +118,7 @@ def run_and_kill(
         command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
     try:
-        trigger = _wait_for_event(capture, fires, bringup, event_timeout_s)
+        trigger = wait_for_event(capture, fires, bringup, event_timeout_s)
         pids = node_processes(log_dir)
         if victim not in pids:
             raise EventNeverCameError(f"no live process '{victim}' at the event: {pids}")
@@ -133,18 +133,25 @@ def run_and_kill(
                 f"\n(test: the probe had not received arm_sim's end {END_GUARD_S} s later)"
             )
     finally:
-        if bringup.poll() is None:
-            bringup.send_signal(signal.SIGINT)  # bringup stops its nodes on SIGINT
-            try:
-                bringup.wait(timeout=30.0)
-            except subprocess.TimeoutExpired:
-                bringup.kill()
-                bringup.wait()
+        stop_bringup(bringup)
         probe.close()
     return KillRun(capture=capture, trigger=trigger, victim=victim, log_dir=log_dir)
 
 
-def _wait_for_event(
+def stop_bringup(bringup: subprocess.Popen, guard_s: float = 30.0) -> None:
+    """End a bringup still running (a failed test): SIGINT, on which it stops its nodes;
+    SIGKILL if it has not ended ``guard_s`` later."""
+    if bringup.poll() is not None:
+        return
+    bringup.send_signal(signal.SIGINT)
+    try:
+        bringup.wait(timeout=guard_s)
+    except subprocess.TimeoutExpired:
+        bringup.kill()
+        bringup.wait()
+
+
+def wait_for_event(
     capture: Capture,
     fires: Callable[[StatusView], bool],
     bringup: subprocess.Popen,
