@@ -63,6 +63,7 @@ class Topic:
     ``ft_sensor`` answers step 0 with one zero wrench). ``sample_stamps``: stamped per F/T
     sample inside the step rather than with the step's stamp. ``also_last``: also sent on
     a run's last step. ``in_bag``: whether a run's bag must hold it to be loaded.
+    ``qos_override``: its endpoints take QoS overrides from parameters (``graph/qos.py``).
     """
 
     name: str
@@ -76,6 +77,7 @@ class Topic:
     sample_stamps: bool = False
     also_last: bool = False
     in_bag: Literal["required", "optional"] = "required"
+    qos_override: bool = False
 
 
 _JOINTS = "sensor_msgs/msg/JointState"
@@ -94,6 +96,7 @@ TOPICS: tuple[Topic, ...] = (
         "servo",
         (FT_SENSOR, PHASE_SUPERVISOR, SURFACE_CONTROLLER),
         gates_start=True,
+        qos_override=True,
     ),
     Topic(
         FT_TEMPERATURE,
@@ -115,6 +118,7 @@ TOPICS: tuple[Topic, ...] = (
         gates_start=True,
         first_step=0,
         sample_stamps=True,
+        qos_override=True,
     ),
     Topic(TRUE_CONTACT, _WRENCH, "lockstep", ARM_SIM, "servo"),
     Topic(TRUE_TIP, _POINT, "lockstep", ARM_SIM, "servo"),
@@ -168,6 +172,7 @@ TOPICS: tuple[Topic, ...] = (
         "servo",
         (ARM_SIM,),
         gates_start=True,
+        qos_override=True,
     ),
     Topic(DESIRED_TIP, _POINT, "lockstep", SURFACE_CONTROLLER, "servo"),
     Topic(TRACKING_ERROR, _JOINTS, "lockstep", SURFACE_CONTROLLER, "servo"),

@@ -15,6 +15,7 @@ same rules (:func:`resolved_gate`).
 from __future__ import annotations
 
 from collections.abc import Callable
+from enum import Enum
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -22,6 +23,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchS
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
+from rclpy.qos_overriding_options import QosCallbackResult, QoSOverridingOptions
 from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Temperature
@@ -49,7 +51,14 @@ from surface_following.graph.contract import (
     TRUE_TIP,
     WALL_ESTIMATE,
 )
-from surface_following.graph.qos import LATCHED, LOCKSTEP
+from surface_following.graph.qos import (
+    LATCHED,
+    LOCKSTEP,
+    OVERRIDE_POLICIES,
+    OVERRIDE_PREFIX,
+    override_name,
+    override_refusal,
+)
 
 __all__ = [
     "ARM_SAFETY",
@@ -112,9 +121,37 @@ def profile(name: str) -> QoSProfile:
     return GRAPH[name][1]
 
 
+def overriding_options(node: Node, name: str, kind: str) -> QoSOverridingOptions | None:
+    """rclpy's QoS overrides for a ``kind`` (publisher/subscription) endpoint of a
+    ``qos_override`` topic, refused unless the node's ``pacing`` can run with them
+    (:func:`qos.override_refusal`); None for the other topics."""
+    topic = contract.BY_NAME.get(name)
+    if topic is None or not topic.qos_override:
+        return None
+    pacing = node.get_parameter("pacing").value if node.has_parameter("pacing") else "lockstep"
+    resolved_name = resolved(node, name)
+
+    def check(final: QoSProfile) -> QosCallbackResult:
+        result = QosCallbackResult(successful=True)
+        for policy in OVERRIDE_POLICIES:
+            value = getattr(final, policy.name.lower())
+            value = value.name.lower() if isinstance(value, Enum) else value  # IntEnums
+            key = override_name(resolved_name, kind, policy.name.lower())
+            if (refusal := override_refusal(key, value, pacing)) is not None:
+                result = QosCallbackResult(successful=False, reason=refusal)
+        return result
+
+    return QoSOverridingOptions(OVERRIDE_POLICIES, callback=check)
+
+
 def create_publisher(node: Node, name: str) -> Publisher:
     """A publisher of topic ``name`` on ``node`` with the contract's type and QoS."""
-    return node.create_publisher(message_type(name), relative(name), profile(name))
+    return node.create_publisher(
+        message_type(name),
+        relative(name),
+        profile(name),
+        qos_overriding_options=overriding_options(node, name, "publisher"),
+    )
 
 
 def create_subscription(
@@ -128,7 +165,33 @@ def create_subscription(
         qos = QoSProfile(
             history=qos.history, depth=1, reliability=qos.reliability, durability=qos.durability
         )
-    return node.create_subscription(message_type(name), relative(name), callback, qos)
+    return node.create_subscription(
+        message_type(name),
+        relative(name),
+        callback,
+        qos,
+        qos_overriding_options=overriding_options(node, name, "subscription"),
+    )
+
+
+def overridable_endpoints(node: Node) -> list[tuple[str, str]]:
+    """``(kind, topic)`` of ``node``'s endpoints that take QoS overrides."""
+    overridable = {resolved(node, t.name) for t in contract.TOPICS if t.qos_override}
+    endpoints = [("publisher", e.topic_name) for e in node.publishers]
+    endpoints += [("subscription", e.topic_name) for e in node.subscriptions]
+    return [(kind, topic) for kind, topic in endpoints if topic in overridable]
+
+
+def unused_qos_overrides(node: Node) -> list[str]:
+    """``qos_overrides.*`` parameters ``node`` was given that none of its endpoints takes
+    (a topic without overrides, a name that does not resolve to one of its endpoints)."""
+    taken = {
+        override_name(topic, kind, policy.name.lower())
+        for kind, topic in overridable_endpoints(node)
+        for policy in OVERRIDE_POLICIES
+    }
+    given = node.list_parameters([OVERRIDE_PREFIX.rstrip(".")], 0).names
+    return sorted(set(given) - taken)
 
 
 # topic -> (publishers, subscribers) the four nodes need matched before a run may start

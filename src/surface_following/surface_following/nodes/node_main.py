@@ -15,8 +15,9 @@ from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.qos_overriding_options import InvalidQosOverridesError
 
-from surface_following.graph import dds_profile
+from surface_following.graph import dds_profile, topics
 from surface_following.graph.conversions import MessageError
 from surface_following.graph.match_report import MatchReporter
 from surface_following.params.parameters import ParameterError
@@ -135,7 +136,12 @@ def run_nodes(
         executor = make_executor()
         for make_node in makers:
             nodes.append(make_node())
-    except (ParameterError, SurfaceFollowingError) as error:
+            if unused := topics.unused_qos_overrides(nodes[-1]):
+                raise ParameterError(
+                    f"node '{nodes[-1].get_name()}': no endpoint takes the QoS override(s) "
+                    f"{unused}; overridable: {sorted(topics.overridable_endpoints(nodes[-1]))}"
+                )
+    except (ParameterError, SurfaceFollowingError, InvalidQosOverridesError) as error:
         print(f"error: {error}", file=sys.stderr)
         for node in nodes:
             node.destroy_node()

@@ -36,6 +36,7 @@ from typing import Any
 
 import yaml
 
+from surface_following.graph.qos import OVERRIDE_PREFIX, override_refusal
 from surface_following.params import settings
 from surface_following.params.overrides import WILDCARD, overrides_document, overrides_yaml
 from surface_following.params.parameters import (
@@ -129,9 +130,20 @@ def merge(documents: Sequence[tuple[Mapping, str]]) -> Sections:
             parameters = body["ros__parameters"] or {}
             if not isinstance(parameters, Mapping):
                 raise ParameterError(f"{where}: ros__parameters must be a mapping of keys")
-            for key, value in parameters.items():
+            for key, value in flattened(parameters):
                 sections.setdefault(section, {})[key] = (value, where)
     return sections
+
+
+def flattened(parameters: Mapping, prefix: str = "") -> list[tuple[str, Any]]:
+    """``(dotted key, value)`` of nested parameter mappings, as rcl reads them
+    (``qos_overrides: {/ft_sensor/raw: {subscription: {depth: 10}}}`` is the key
+    ``qos_overrides./ft_sensor/raw.subscription.depth``)."""
+    pairs: list[tuple[str, Any]] = []
+    for key, value in parameters.items():
+        name = f"{prefix}{key}"
+        pairs += flattened(value, f"{name}.") if isinstance(value, Mapping) else [(name, value)]
+    return pairs
 
 
 def unknown_key(key: Any, section: str, where: str) -> ParameterError:
@@ -157,6 +169,7 @@ def node_values(sections: Sections) -> dict[str, dict[str, Any]]:
     for node, table in settings.NODE_TABLES.items():
         specs = {spec.name: spec for spec in (*settings.SHARED, *table)}
         values = {spec.name: spec.default for spec in specs.values()}
+        qos_overrides: dict[str, tuple[Any, str]] = {}
         for section, parameters in sections.items():
             target = node_of_section(section, "")
             if target not in (WILDCARD, node):
@@ -164,10 +177,15 @@ def node_values(sections: Sections) -> dict[str, dict[str, Any]]:
             for key, (value, where) in parameters.items():
                 if key in BUILTIN_SPECS:
                     checked(BUILTIN_SPECS[key], node, value, where)
+                elif key.startswith(OVERRIDE_PREFIX):
+                    qos_overrides[key] = (value, where)
                 elif key not in specs or (target == WILDCARD and key not in SHARED_NAMES):
                     raise unknown_key(key, target, where)
                 else:
                     values[key] = checked(specs[key], node, value, where)
+        for key, (value, where) in qos_overrides.items():
+            if (refusal := override_refusal(key, value, values["pacing"])) is not None:
+                raise ParameterError(f"{where}: node '{node}': {refusal}")
         result[node] = values
     return result
 

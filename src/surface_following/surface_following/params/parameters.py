@@ -20,6 +20,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from surface_following.graph.qos import OVERRIDE_PREFIX
+
 # Parameters rclpy itself declares or accepts on every node.
 BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
 
@@ -184,6 +186,9 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, 
     default; it is checked, converted to the spec's type (YAML's ``5`` for a float is
     5.0) and declared read-only with the spec's descriptor.
 
+    QoS overrides (``qos_overrides.*``) are rclpy's, declared with the endpoints they apply
+    to (``graph/topics.py`` checks them).
+
     Raises:
         ParameterError: for a key that no spec declares, a wrong type, or a value outside
             its range.
@@ -193,7 +198,7 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, 
     given = {
         key: node.get_parameter(key).value
         for key in node.list_parameters([], 0).names
-        if key not in BUILTIN_PARAMETERS
+        if key not in BUILTIN_PARAMETERS and not key.startswith(OVERRIDE_PREFIX)
     }
     unknown = sorted(set(given) - set(table))
     if unknown:
