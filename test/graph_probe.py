@@ -41,6 +41,9 @@ LATCHED_TOPICS = {topics.PHASE, topics.WALL_ESTIMATE, topics.ARM_SAFETY}
 # arm_sim publishes nothing after a safety report in one of these states.
 TERMINAL_STATES = frozenset({"done", "stopped"})
 SERVO_TOPICS = tuple(t.name for t in contract.TOPICS if t.rate == "servo")
+# Published on each node's steady-clock timer, not per step (/diagnostics): how many a run
+# holds, and what they say between the steps, depend on the machine.
+UNSTEPPED_TOPICS = frozenset(t.name for t in contract.EVERY_NODE_TOPICS)
 ARM_SIM_SERVO_TOPICS = tuple(
     t.name for t in contract.published_by(contract.ARM_SIM) if t.rate == "servo"
 )

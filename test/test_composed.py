@@ -5,7 +5,7 @@ payloads, topic by topic, as the four separate processes."""
 from __future__ import annotations
 
 import pytest
-from graph_probe import Capture, run_graph
+from graph_probe import UNSTEPPED_TOPICS, Capture, run_graph
 from test_graph_lockstep import SHORT, TRANSITION_5MM, assert_every_step_equal, reference
 
 from surface_following.graph import topics
@@ -34,7 +34,7 @@ def test_composed_and_separate_processes_publish_identical_payloads() -> None:
     separate = run_graph(SHORT)
     assert separate.returncode == 0, separate.output
     for topic in separate.payloads:
-        if topic == topics.CLOCK:
+        if topic == topics.CLOCK or topic in UNSTEPPED_TOPICS:
             continue  # as in test_graph_lockstep's comparison of two runs
         first, second = separate.messages(topic), composed.messages(topic)
         assert len(first) == len(second), topic

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from graph_probe import Capture, run_graph
+from graph_probe import UNSTEPPED_TOPICS, Capture, run_graph
 
 from surface_following.graph import conversions, topics
 from surface_following.params import presets
@@ -182,7 +182,7 @@ def test_two_runs_publish_identical_payloads(short_runs) -> None:
     again = run_graph(SHORT)
     assert again.returncode == 0, again.output
     for topic in plain.payloads:
-        if topic == topics.CLOCK:
+        if topic == topics.CLOCK or topic in UNSTEPPED_TOPICS:
             continue
         # Compare decoded payloads: CDR alignment padding after strings is not initialised
         # by the serializer, so raw bytes may differ where no field does.

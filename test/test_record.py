@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from graph_probe import LATCHED_TOPICS, TOPIC_TYPES
+from graph_probe import LATCHED_TOPICS, TOPIC_TYPES, UNSTEPPED_TOPICS
 from mcap.reader import make_reader
 from rclpy.duration import Duration
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
@@ -48,7 +48,7 @@ from surface_following.cli.record import (
     subscription_qos,
     topic_selected,
 )
-from surface_following.graph import conversions, topics
+from surface_following.graph import contract, conversions, topics
 from surface_following.params import settings
 from surface_following.run.bringup import default_params_file, executable
 
@@ -180,12 +180,22 @@ def test_the_bag_holds_every_message_the_probe_received(recorded: RecordedRun) -
     payloads = bag_payloads(recorded.bag)
     for topic, message_type in TOPIC_TYPES.items():
         in_bag = {repr(deserialize_message(data, message_type)) for _, data in payloads[topic]}
-        probed = {
+        probed = [
             repr(deserialize_message(data, message_type))
             for data in recorded.capture.payloads[topic]
-        }
+        ]
         assert probed, topic
-        assert probed <= in_bag, topic
+        if topic in UNSTEPPED_TOPICS:
+            # a summary sent before the run may come before the recorder's match; each node's
+            # last one (sent as it ends, acknowledged by every reader) is in the bag
+            last = {}
+            for data in recorded.capture.payloads[topic]:
+                message = deserialize_message(data, message_type)
+                last[message.status[0].name] = repr(message)
+            assert len(last) == len(contract.NODES), sorted(last)
+            assert set(last.values()) <= in_bag, topic
+            continue
+        assert set(probed) <= in_bag, topic
 
 
 def test_receive_stamps_are_ordered_and_header_stamps_untouched(recorded: RecordedRun) -> None:
@@ -209,10 +219,12 @@ def test_metadata_records_the_offered_qos_and_type_hash(recorded: RecordedRun) -
         channels = {c.topic: c for c in make_reader(stream).get_summary().channels.values()}
     for topic in topics.GRAPH:
         entry = info.topic(topic)
-        (offered,) = entry.offered_qos  # one publisher
-        assert offered["reliability"] == "reliable", topic
-        expected = "transient_local" if topic in LATCHED_TOPICS else "volatile"
-        assert offered["durability"] == expected, topic
+        publishers = len(contract.NODES) if topic in UNSTEPPED_TOPICS else 1
+        assert len(entry.offered_qos) == publishers, topic  # /diagnostics: every node
+        for offered in entry.offered_qos:
+            assert offered["reliability"] == "reliable", topic
+            expected = "transient_local" if topic in LATCHED_TOPICS else "volatile"
+            assert offered["durability"] == expected, topic
         _, computed_hash = bagio.message_definition(entry.msgtype)
         assert entry.type_hash == computed_hash, topic
         assert channels[topic].metadata["topic_type_hash"] == entry.type_hash

@@ -145,6 +145,11 @@ class Supervisor:
     def phase(self) -> Phase:
         return self._state.phase
 
+    @property
+    def impact_count(self) -> int:
+        """Impacts detected so far in the run (at most one per cycle)."""
+        return self._state.impact_count
+
     def step(
         self, stamp_ns: int, q: FloatArray, qd: FloatArray, force_in_base: FloatArray
     ) -> SupervisorOutput:

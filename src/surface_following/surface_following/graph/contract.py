@@ -5,7 +5,9 @@ from this table: the rclpy types and QoS profiles (``graph/topics.py``), the sta
 expected matches (:func:`start_gate`), the bag loader's types and required topics
 (:func:`bag_types`, :func:`required_in_bag`) and the transport benchmark's per-step flows.
 Adding a topic means a row here, the publishing node and its conversion in
-``graph/conversions.py``.
+``graph/conversions.py``. A topic that every node publishes about itself (``/diagnostics``)
+is a row of :data:`EVERY_NODE_TOPICS` instead: it has a type, a QoS and a place in the bag,
+but no single publisher, no subscriber and no per-step rate.
 
 Rates are named, not numbered, because they come from the run's parameters: ``servo``
 (one message per servo step), ``ft`` (one per F/T sample, ``ft_rate_hz / servo_rate_hz``
@@ -45,11 +47,13 @@ TRUE_CONTACT = "/arm_sim/contact_wrench"
 TRUE_TIP = "/arm_sim/tip"
 ARM_SAFETY = "/arm_sim/safety"
 START_SERVICE = "/arm_sim/start"
+# Every node's summary for diagnostic_aggregator / rqt_robot_monitor (graph/diagnostics.py).
+DIAGNOSTICS = "/diagnostics"
 # Every process of a run reports its matched endpoints here (matching.py); not data.
 MATCHES = "/_graph/matches"
 
 Rate = Literal["servo", "ft", "temperature", "clock", "change"]
-QosName = Literal["lockstep", "latched"]
+QosName = Literal["lockstep", "latched", "diagnostics"]
 
 
 @dataclass(frozen=True)
@@ -183,6 +187,27 @@ TOPICS: tuple[Topic, ...] = (
 BY_NAME: dict[str, Topic] = {topic.name: topic for topic in TOPICS}
 
 
+@dataclass(frozen=True)
+class EveryNodeTopic:
+    """A topic that every node of the graph publishes about itself, on its own steady-clock
+    timer: ``period`` names the parameter that sets it [s]. Not lockstep data: no subscriber
+    in the graph, not in the start gate or the transport flows, and how many messages a run
+    holds depends on the machine (so two runs' payloads are not compared on it).
+    ``in_bag`` as for :class:`Topic`."""
+
+    name: str
+    type_name: str
+    qos: QosName
+    period: str
+    in_bag: Literal["required", "optional"] = "optional"
+
+
+# Published by each of NODES (diagnostic_updater's convention: one /diagnostics for all).
+EVERY_NODE_TOPICS: tuple[EveryNodeTopic, ...] = (
+    EveryNodeTopic(DIAGNOSTICS, _DIAGNOSTICS, "diagnostics", "diagnostics_period_s"),
+)
+
+
 def published_by(node: str) -> tuple[Topic, ...]:
     """The topics ``node`` publishes, in its order of publication within a step."""
     return tuple(topic for topic in TOPICS if topic.publisher == node)
@@ -200,9 +225,10 @@ def start_gate() -> dict[str, tuple[int, int]]:
 
 def bag_types() -> dict[str, str]:
     """Topic → ROS 2 type name of every topic a run's bag may hold."""
-    return {topic.name: topic.type_name for topic in TOPICS}
+    return {topic.name: topic.type_name for topic in (*TOPICS, *EVERY_NODE_TOPICS)}
 
 
 def required_in_bag() -> tuple[str, ...]:
     """The topics a run's bag must hold to be loaded; the others are loaded when present."""
-    return tuple(topic.name for topic in TOPICS if topic.in_bag == "required")
+    rows = (*TOPICS, *EVERY_NODE_TOPICS)
+    return tuple(topic.name for topic in rows if topic.in_bag == "required")

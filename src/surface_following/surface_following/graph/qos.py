@@ -26,6 +26,15 @@ LATCHED = QoSProfile(
     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+# /diagnostics as diagnostic_updater publishes it (rclcpp's QoS(1)): reliable, volatile,
+# keep last 1; a summary about once a second needs no history.
+DIAGNOSTICS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+
 # QoS overrides, as rclpy's QoSOverridingOptions declares them: read-only parameters
 # ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` on the endpoints of the topics
 # the contract marks ``qos_override`` (the sensor and command topics), e.g. a best-effort

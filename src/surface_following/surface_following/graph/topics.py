@@ -35,6 +35,7 @@ from surface_following.graph.contract import (
     BETA_HAT,
     CLOCK,
     DESIRED_TIP,
+    DIAGNOSTICS,
     FT_RAW,
     FT_TEMPERATURE,
     FT_WRENCH,
@@ -51,6 +52,7 @@ from surface_following.graph.contract import (
     TRUE_TIP,
     WALL_ESTIMATE,
 )
+from surface_following.graph.qos import DIAGNOSTICS as DIAGNOSTICS_QOS
 from surface_following.graph.qos import (
     LATCHED,
     LOCKSTEP,
@@ -65,6 +67,7 @@ __all__ = [
     "BETA_HAT",
     "CLOCK",
     "DESIRED_TIP",
+    "DIAGNOSTICS",
     "FT_RAW",
     "FT_TEMPERATURE",
     "FT_WRENCH",
@@ -103,11 +106,16 @@ MESSAGE_TYPES: dict[str, type] = {
     "sensor_msgs/msg/Temperature": Temperature,
     "std_msgs/msg/String": String,
 }
-PROFILES: dict[str, QoSProfile] = {"lockstep": LOCKSTEP, "latched": LATCHED}
+PROFILES: dict[str, QoSProfile] = {
+    "lockstep": LOCKSTEP,
+    "latched": LATCHED,
+    "diagnostics": DIAGNOSTICS_QOS,
+}
 
 # Every topic the graph publishes: (message type, QoS it is published with).
 GRAPH: dict[str, tuple[type, QoSProfile]] = {
-    topic.name: (MESSAGE_TYPES[topic.type_name], PROFILES[topic.qos]) for topic in contract.TOPICS
+    topic.name: (MESSAGE_TYPES[topic.type_name], PROFILES[topic.qos])
+    for topic in (*contract.TOPICS, *contract.EVERY_NODE_TOPICS)
 }
 
 
@@ -196,9 +204,10 @@ def unused_qos_overrides(node: Node) -> list[str]:
 
 # topic -> (publishers, subscribers) the four nodes need matched before a run may start
 LOCKSTEP_MATCHES: dict[str, tuple[int, int]] = contract.start_gate()
-# Not relative to a namespace: rclpy's time source listens on /clock, and every process of
-# a run reports its matches on one topic.
-GLOBAL_NAMES = frozenset({CLOCK, MATCHES})
+# Not relative to a namespace: rclpy's time source listens on /clock, every process of a
+# run reports its matches on one topic, and diagnostic_updater publishes on /diagnostics
+# (where diagnostic_aggregator listens) whatever the node's namespace.
+GLOBAL_NAMES = frozenset({CLOCK, MATCHES, DIAGNOSTICS})
 
 
 def relative(name: str) -> str:

@@ -50,7 +50,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from surface_following.graph import conversions, topics
+from surface_following.graph import contract, conversions, diagnostics, topics
 from surface_following.graph.match_report import MatchReports
 from surface_following.nodes.node_main import run_node
 from surface_following.params import cores, settings
@@ -138,6 +138,27 @@ class ArmSimNode(Node):
         self._gate = topics.resolved_gate(self, topics.LOCKSTEP_MATCHES)
         self._match_timer = self.create_timer(0.05, self._start_if_matched)
         self._report_safety()
+        self.diagnostics = diagnostics.Updater(
+            self, contract.ARM_SIM, self.summary, values["diagnostics_period_s"], self._sim_ns
+        )
+
+    def _sim_ns(self) -> int:
+        return self._plant.time_ns
+
+    def summary(self) -> diagnostics.Summary:
+        """``/diagnostics``: the drives' state, fault and counters (those of /arm_sim/safety),
+        the step, the sim time and the retransmissions, at /arm_sim/safety's level."""
+        with self._lock:
+            safety = self._safety
+            values = {
+                **dict(safety.key_values()),
+                "step": max(self._step, 0),
+                "last_step": self._last_step,
+                "sim_time_s": self._plant.time_ns / 1e9,
+                "retransmissions": self.retransmissions,
+            }
+        fault = "" if safety.fault == "none" else f": fault {safety.fault}"
+        return diagnostics.summary_of(safety.level, safety.state + fault, values)
 
     def _start_if_matched(self) -> None:
         """With ``start_when_matched``: start once the four nodes' lockstep endpoints have

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from surface_following.graph import conversions, topics
+from surface_following.graph import contract, conversions, diagnostics, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
 from surface_following.nodes.node_main import run_node
 from surface_following.params import cores, settings
@@ -57,6 +57,24 @@ class FtSensorNode(Node):
         self._phase: str | None = None  # the supervisor's latest phase; None before a run
         topics.create_subscription(self, topics.PHASE, self._on_phase)
         self.create_service(Trigger, TARE_SERVICE, self._on_tare)
+        self._samples = 0  # raw samples through the pipeline
+        period_s = values["diagnostics_period_s"]
+        self.diagnostics = diagnostics.Updater(self, contract.FT_SENSOR, self.summary, period_s)
+
+    def summary(self) -> diagnostics.Summary:
+        """``/diagnostics``: the tare's state and the samples processed; WARN untared."""
+        pipeline, needed = self._pipeline, self._pipeline.config.tare_samples
+        values = {
+            "tared": pipeline.tared,
+            "retaring": pipeline.retaring,
+            "tare_samples": needed,
+            "samples_processed": self._samples,
+            "samples_pending": len(self._pending),
+            "tare_service": self.resolve_service_name(TARE_SERVICE),
+        }
+        untared = f"not tared: start tare at {min(self._samples, needed)}/{needed} samples"
+        ok = "re-taring" if pipeline.retaring else "tared"
+        return diagnostics.summarize(values, ok, [(not pipeline.tared, "WARN", untared)])
 
     def _on_phase(self, message: String) -> None:
         self._phase = message.data
@@ -112,6 +130,7 @@ class FtSensorNode(Node):
             self._pending.pop(0)
             retaring = self._pipeline.retaring
             result = self._pipeline.step(raw, rotation, temperature_c)
+            self._samples += 1
             if retaring and not self._pipeline.retaring:
                 self._log_retare_done(stamp_ns)
             self._answer(stamp_ns, result.wrench_in_base)

@@ -17,7 +17,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos_overriding_options import InvalidQosOverridesError
 
-from surface_following.graph import dds_profile, topics
+from surface_following.graph import dds_profile, diagnostics, topics
 from surface_following.graph.conversions import MessageError
 from surface_following.graph.match_report import MatchReporter
 from surface_following.params.parameters import ParameterError
@@ -125,8 +125,9 @@ def run_nodes(
     """:func:`run_node` for several nodes in one process and one executor (composed).
 
     The process ends when any node is ``done`` (``arm_sim`` at the end of the scenario),
-    once every node's messages are acknowledged. Its exit code is the first non-zero
-    ``exit_code`` of the nodes in the order made (0 if none).
+    once every node's messages are acknowledged, its last ``/diagnostics`` summary included.
+    Its exit code is the first non-zero ``exit_code`` of the nodes in the order made (0 if
+    none).
     """
     dds_profile.apply_default()
     rclpy.init(args=args)
@@ -157,6 +158,8 @@ def run_nodes(
             executor.add_node(node)
         while rclpy.ok() and not stop.requested and not any_done(nodes):
             executor.spin_once(timeout_sec=0.1)
+        for node in nodes if rclpy.ok() else ():  # the final state, acknowledged below
+            diagnostics.publish_final(node)
         if stop.requested and not any_done(nodes):
             for node in nodes:
                 wait_for_acks(node, STOP_ACK_DEADLINE_S)

@@ -20,12 +20,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from surface_following.graph import conversions, topics
+from surface_following.graph import contract, conversions, diagnostics, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
 from surface_following.params import cores, settings
 from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.errors import SurfaceFollowingError
+from surface_following_core.phase import Phase
+from surface_following_core.task import SupervisorOutput
 
 
 class PhaseSupervisorNode(Node):
@@ -48,6 +50,35 @@ class PhaseSupervisorNode(Node):
         topics.create_subscription(self, topics.JOINT_STATES, self._on_joints, latest)
         topics.create_subscription(self, topics.FT_WRENCH_SERVO, self._on_wrench, latest)
         self._publish_phase_and_wall(0)
+        self._output: SupervisorOutput | None = None  # the latest step's answer
+        self._steps = 0
+        period_s = values["diagnostics_period_s"]
+        self.diagnostics = diagnostics.Updater(
+            self, contract.PHASE_SUPERVISOR, self.summary, period_s
+        )
+
+    def summary(self) -> diagnostics.Summary:
+        """``/diagnostics``: the phase, segment, impacts and force-limit events; ERROR in
+        SAFE_STOP, WARN after a step over the sustained force limit or an unplanned contact."""
+        out, phase = self._output, self._supervisor.phase
+        values = {
+            "phase": phase.value,
+            "reason": out.reason if out else "",
+            "segment": out.segment if out else "",
+            "steps_answered": self._steps,
+            "sim_time_s": max(self._last_ns, 0) / 1e9,
+            "impacts": self._supervisor.impact_count,
+            "force_limit_events": out.force_limit_events if out else 0,
+            "unplanned_contacts": out.unplanned_contacts if out else 0,
+            "wall_shift_m": out.wall_shift_m if out else 0.0,
+        }
+        over, unplanned = values["force_limit_events"], values["unplanned_contacts"]
+        problems: list[tuple[bool, diagnostics.Level, str]] = [
+            (phase is Phase.SAFE_STOP, "ERROR", f"SAFE_STOP: {values['reason']}"),
+            (bool(over), "WARN", f"{over} steps over the sustained force limit"),
+            (bool(unplanned), "WARN", f"{unplanned} unplanned contacts"),
+        ]
+        return diagnostics.summarize(values, phase.value, problems)
 
     def _on_joints(self, message: JointState) -> None:
         sample = conversions.joint_sample(message)
@@ -73,6 +104,7 @@ class PhaseSupervisorNode(Node):
             self.exit_code = EXIT_RUNTIME_FAULT
             output = self._supervisor.fault(stamp_ns, str(error))
         self._last_ns = stamp_ns
+        self._output, self._steps = output, self._steps + 1
         status = conversions.supervisor_status(output)
         self._answers.put(stamp_ns, status)
         self._status.publish(status)

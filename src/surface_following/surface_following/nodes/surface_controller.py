@@ -18,7 +18,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from surface_following.graph import conversions, topics
+from surface_following.graph import contract, conversions, diagnostics, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
 from surface_following.params import cores, settings
@@ -64,6 +64,37 @@ class SurfaceControllerNode(Node):
         topics.create_subscription(self, topics.JOINT_STATES, self._on_joints, free_running)
         topics.create_subscription(self, topics.SUPERVISOR_STATUS, self._on_status)
         topics.create_subscription(self, topics.FT_WRENCH_SERVO, self._on_wrench)
+        self._mode, self._phase, self._fault = values["mode"], Phase.FREE, "none"
+        self._saturated_steps = 0
+        period_s = values["diagnostics_period_s"]
+        self.diagnostics = diagnostics.Updater(
+            self, contract.SURFACE_CONTROLLER, self.summary, period_s
+        )
+
+    def summary(self) -> diagnostics.Summary:
+        """``/diagnostics``: mode, phase, steps answered, saturated steps (and free-running,
+        the steps on older or stale inputs); ERROR after a fault, WARN while braking."""
+        period_ns = self._timing.servo_period_ns
+        values = {
+            "mode": self._mode,
+            "phase": self._phase.value,
+            "steps_answered": self._next_ns // period_ns - self.free_running["skipped"],
+            "sim_time_s": max(self._next_ns - period_ns, 0) / 1e9,
+            "saturated_steps": self._saturated_steps,
+            "fault": self._fault,
+        }
+        if self._max_age_ns is not None:
+            values.update({f"{key}_steps": n for key, n in self.free_running.items()})
+        stale = self.free_running["stale_braked"]
+        return diagnostics.summarize(
+            values,
+            f"{self._phase.value} ({self._mode})",
+            [
+                (self._fault != "none", "ERROR", f"fault: {self._fault}: braking"),
+                (self._phase is Phase.SAFE_STOP, "WARN", "braking: the supervisor's SAFE_STOP"),
+                (stale > 0, "WARN", f"{stale} steps braked on stale inputs"),
+            ],
+        )
 
     def _on_joints(self, message: JointState) -> None:
         sample = conversions.joint_sample(message)
@@ -105,20 +136,22 @@ class SurfaceControllerNode(Node):
     def _step(self, joints, status, force):
         """The core's step; a core error or a fault the core latched means braking for good."""
         q, qd = joints.position, joints.velocity
+        self._phase = status.phase if status else Phase.FREE
         try:
             out = self._servo.step(
                 joints.stamp_ns,
                 q,
                 qd,
-                status.phase if status else Phase.FREE,
+                self._phase,
                 force,
                 status.impact_stamp_ns if status else None,
                 status.wall_shift_m if status else 0.0,
             )
         except SurfaceFollowingError as error:
             out = self._servo.fault(joints.stamp_ns, q, qd, force, str(error))
+        self._saturated_steps += int(out.saturated)
         if out.fault is not None and self.exit_code == 0:
-            self.exit_code = EXIT_RUNTIME_FAULT
+            self.exit_code, self._fault = EXIT_RUNTIME_FAULT, out.fault
             self.get_logger().error(f"fault: {out.fault}: braking for the rest of the run")
         return out
 

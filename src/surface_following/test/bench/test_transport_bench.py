@@ -19,7 +19,8 @@ MS = 1_000_000
 
 def test_the_table_covers_every_graph_topic_once_with_its_type() -> None:
     names = [flow.topic for flow in tf.FLOWS]
-    assert sorted(names) == sorted(topics.GRAPH)
+    per_step = set(topics.GRAPH) - {t.name for t in contract.EVERY_NODE_TOPICS}
+    assert sorted(names) == sorted(per_step)  # /diagnostics: ~1 Hz per node, not modelled
     assert len(names) == len(set(names))
     for flow in tf.FLOWS:
         assert flow.publisher in tf.WORKER_NAMES
@@ -33,7 +34,7 @@ def test_the_subscribers_match_the_lockstep_matches() -> None:
     for topic, matches in topics.LOCKSTEP_MATCHES.items():
         assert expected[topic] == matches
     with_recorder = tf.expected_matches(recorder=True)
-    assert sorted(with_recorder) == sorted(topics.GRAPH)
+    assert sorted(with_recorder) == sorted(t.name for t in contract.TOPICS)
     for topic, (publishers, subscribers) in with_recorder.items():
         assert (publishers, subscribers - 1) == subscribed.get(topic, (1, 0))
 

@@ -21,6 +21,7 @@ from surface_following.nodes.arm_sim import ArmSimNode
 from surface_following.nodes.ft_sensor import FtSensorNode
 from surface_following.nodes.phase_supervisor import PhaseSupervisorNode
 from surface_following.nodes.surface_controller import SurfaceControllerNode
+from surface_following.params import settings
 from surface_following.run.isolation import claim_domain_id
 
 CONFIG = Path(__file__).resolve().parents[4] / "config" / "paper.yaml"
@@ -96,13 +97,31 @@ def test_a_topic_sent_on_change_is_latched_and_only_those() -> None:
 
 
 def test_the_bag_topics_split_into_required_and_optional() -> None:
+    rows = (*contract.TOPICS, *contract.EVERY_NODE_TOPICS)
     required = set(contract.required_in_bag())
-    optional = {topic.name for topic in contract.TOPICS if topic.in_bag == "optional"}
+    optional = {topic.name for topic in rows if topic.in_bag == "optional"}
     assert required
     assert optional
     assert not required & optional
     assert required | optional == set(contract.bag_types())
-    assert contract.bag_types() == {topic.name: topic.type_name for topic in contract.TOPICS}
+    assert contract.bag_types() == {topic.name: topic.type_name for topic in rows}
+
+
+def test_diagnostics_is_a_row_of_every_node_optional_in_a_bag_and_global() -> None:
+    (row,) = contract.EVERY_NODE_TOPICS
+    assert row.name == contract.DIAGNOSTICS == "/diagnostics"
+    assert row.type_name == "diagnostic_msgs/msg/DiagnosticArray"
+    assert row.name not in contract.BY_NAME  # no one publisher: not a per-step topic
+    assert row.name not in contract.start_gate()
+    assert row.in_bag == "optional"
+    assert contract.bag_types()[row.name] == row.type_name
+    assert topics.GRAPH[row.name] == (
+        topics.MESSAGE_TYPES[row.type_name],
+        topics.PROFILES[row.qos],
+    )
+    assert topics.relative(row.name) == row.name  # like diagnostic_updater: never namespaced
+    declared = {spec.name for spec in settings.SHARED}
+    assert row.period in declared  # every node declares the period
 
 
 def test_only_the_ft_streams_have_a_first_step_or_sample_stamps() -> None:
@@ -146,7 +165,7 @@ def test_the_node_publishes_its_contract_topics_with_their_type_and_qos(
     }
     expected = {
         topic.name: (topics.MESSAGE_TYPES[topic.type_name], topics.PROFILES[topic.qos])
-        for topic in contract.published_by(name)
+        for topic in (*contract.published_by(name), *contract.EVERY_NODE_TOPICS)
     }
     assert actual == expected
 
