@@ -201,6 +201,23 @@ class Supervisor:
             stamp_ns, changed, f_n, observation.normal_velocity_mps, sample.segment
         )
 
+    @property
+    def phase_config(self) -> PhaseConfig:
+        """The thresholds the phase logic uses now."""
+        return self._config
+
+    def set_phase_config(self, config: PhaseConfig) -> None:
+        """Use ``config``'s thresholds from the next step on; the phase, the impacts, the
+        wall estimate and the counters are kept.
+
+        Raises:
+            TypeError: ``config`` is not a PhaseConfig.
+        """
+        if not isinstance(config, PhaseConfig):
+            raise TypeError(f"config must be a PhaseConfig, got {type(config).__name__}")
+        self._config = config
+        self._history = max(self._history, config.impact_debounce_samples + 1)
+
     def fault(self, stamp_ns: int, reason: str) -> SupervisorOutput:
         """Latch SAFE_STOP at ``stamp_ns`` for a fault the caller caught (``reason``)."""
         if self._state.phase is not Phase.SAFE_STOP:
@@ -278,6 +295,22 @@ class ServoController:
     @property
     def duration_s(self) -> float:
         return self.geometry.trajectory.duration_s
+
+    @property
+    def gains(self) -> ControlGains:
+        """The gains the law uses now."""
+        return self._gains
+
+    def set_gains(self, gains: ControlGains) -> None:
+        """Use ``gains`` from the next step on; the state (``β̂``, the integrals, the
+        phase) and a latched fault are kept.
+
+        Raises:
+            TypeError: ``gains`` is not a ControlGains.
+        """
+        if not isinstance(gains, ControlGains):
+            raise TypeError(f"gains must be a ControlGains, got {type(gains).__name__}")
+        self._gains = gains
 
     def step(
         self,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -171,3 +173,97 @@ def test_servo_brakes_for_good_where_the_wall_normal_is_undefined_in_joint_space
     again = servo.step(MS, q, qd, Phase.FREE, np.zeros(3))  # a good posture: still braking
     np.testing.assert_allclose(again.tau_nm, [-10.0, 5.0])
     assert again.fault == out.fault
+
+
+# ------------------------------------------------ gains and thresholds replaced in a run
+DT_S = 1e-3
+BETA_0 = ARM.beta_array() * 0.8
+FIRST = ControlGains(lambda_p_per_s=(30.0, 30.0), gamma=(50.0, 50.0, 50.0))
+SECOND = ControlGains(
+    lambda_p_per_s=(12.0, 18.0), f_v_nms_per_rad=(8.0, 2.0), gamma=(5.0, 5.0, 5.0)
+)
+
+
+def off_path(servo: ServoController, k: int) -> tuple[np.ndarray, np.ndarray, JointReference]:
+    """Step ``k``'s measured state, 10 mrad and 50 mrad/s off the plan, and the plan there."""
+    sample = servo.geometry.trajectory.sample(k * DT_S)
+    q = sample.q + np.array([0.01, -0.01])
+    qd = sample.qd + np.array([0.05, 0.05])
+    return q, qd, JointReference(sample.q, sample.qd, sample.qdd)
+
+
+def test_new_gains_drive_the_next_step_from_the_adapted_state() -> None:
+    servo = ServoController(ARM, WALL, CONFIG, FIRST, BETA_0, DT_S)
+    state = ControllerState.initial(BETA_0)
+    for k in range(3):  # β̂ moves away from β_0 under the first gains
+        q, qd, reference = off_path(servo, k)
+        servo.step(k * MS, q, qd, Phase.FREE, np.zeros(3))
+        state = law(Phase.FREE, FIRST, state, q, qd, reference, DT_S).state
+    assert not np.allclose(state.beta_hat, BETA_0)
+    servo.set_gains(SECOND)
+    assert servo.gains is SECOND
+    q, qd, reference = off_path(servo, 3)
+    out = servo.step(3 * MS, q, qd, Phase.FREE, np.zeros(3))
+    expected = law(Phase.FREE, SECOND, state, q, qd, reference, DT_S)
+    np.testing.assert_allclose(out.tau_nm, expected.tau_nm, rtol=1e-12)
+    np.testing.assert_allclose(out.beta_hat, expected.state.beta_hat, rtol=1e-12)
+    # neither the old gains nor a fresh start give that torque
+    old = law(Phase.FREE, FIRST, state, q, qd, reference, DT_S)
+    fresh = law(Phase.FREE, SECOND, ControllerState.initial(BETA_0), q, qd, reference, DT_S)
+    assert not np.allclose(out.tau_nm, old.tau_nm)
+    assert not np.allclose(out.tau_nm, fresh.tau_nm)
+
+
+def test_the_brake_uses_the_new_joint_damping() -> None:
+    servo = ServoController(ARM, WALL, CONFIG, FIRST, BETA_0, DT_S)
+    servo.set_gains(dataclasses.replace(FIRST, f_v_nms_per_rad=(4.0, 1.0)))
+    q = servo.geometry.trajectory.sample(0.0).q
+    out = servo.step(0, q, np.array([0.5, -2.0]), Phase.SAFE_STOP, np.zeros(3))
+    np.testing.assert_allclose(out.tau_nm, [-2.0, 2.0])  # -F_v qd
+
+
+def test_gains_of_another_type_are_refused() -> None:
+    servo = ServoController(ARM, WALL, CONFIG, FIRST, BETA_0, DT_S)
+    with pytest.raises(TypeError, match="gains must be a ControlGains, got dict"):
+        servo.set_gains({"lambda_p_per_s": (1.0, 1.0)})
+    assert servo.gains is FIRST
+
+
+def test_a_raised_sustained_limit_counts_from_the_next_step_and_keeps_the_count() -> None:
+    supervisor = Supervisor(
+        ARM, WALL, CONFIG, PhaseConfig(sustained_force_limit_n=50.0, sustained_force_window_s=0.01)
+    )
+    q = supervisor.geometry.trajectory.sample(0.0).q
+    # |f| along the wall (no normal force, so no impact): 55 N is over the first limit
+    first = supervisor.step(0, q, np.zeros(2), np.array([0.0, 55.0, 0.0]))
+    assert first.force_limit_events == 1
+    raised = dataclasses.replace(supervisor.phase_config, sustained_force_limit_n=60.0)
+    supervisor.set_phase_config(raised)
+    assert supervisor.phase_config is raised
+    later = [
+        supervisor.step(k * MS, q, np.zeros(2), np.array([0.0, force, 0.0]))
+        for k, force in enumerate([55.0, 55.0, 61.0], start=1)
+    ]
+    assert [o.force_limit_events for o in later] == [1, 1, 2]  # 55 N no longer counts
+    assert all(o.phase is Phase.FREE for o in later)
+
+
+def test_a_lowered_hard_limit_stops_at_the_next_step_over_it() -> None:
+    supervisor = Supervisor(ARM, WALL, CONFIG, PhaseConfig())
+    q = supervisor.geometry.trajectory.sample(0.0).q
+    along = np.array([0.0, 80.0, 0.0])  # under the default hard limit of 130 N
+    assert supervisor.step(0, q, np.zeros(2), along).phase is Phase.FREE
+    supervisor.set_phase_config(
+        PhaseConfig(
+            impact_force_threshold_n=5.0, sustained_force_limit_n=60.0, hard_force_limit_n=70.0
+        )
+    )
+    out = supervisor.step(MS, q, np.zeros(2), along)
+    assert out.phase is Phase.SAFE_STOP
+    assert "hard force limit" in out.reason
+
+
+def test_a_phase_config_of_another_type_is_refused() -> None:
+    supervisor = Supervisor(ARM, WALL, CONFIG, PhaseConfig())
+    with pytest.raises(TypeError, match="config must be a PhaseConfig, got ControlGains"):
+        supervisor.set_phase_config(ControlGains())
