@@ -9,6 +9,10 @@ also publishes ``/phase_supervisor/phase`` and ``/phase_supervisor/wall_estimate
 A core error during a step (never a physical event: those are phase decisions) is a
 fault: the supervisor logs it, answers SAFE_STOP from then on (the controller brakes) and
 exits with code 3 when stopped.
+
+The impact threshold, the penetration threshold and the two force limits are live: ``ros2
+param set`` changes them from the next step, refused while the supervisor is in TRANSITION,
+CONSTRAINED or SAFE_STOP (:mod:`surface_following.params.live`).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from surface_following.graph import contract, conversions, diagnostics, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
 from surface_following.params import cores, settings
+from surface_following.params.live import LiveParameters
 from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.errors import SurfaceFollowingError
 from surface_following_core.phase import Phase
@@ -37,6 +42,14 @@ class PhaseSupervisorNode(Node):
         super().__init__("phase_supervisor", **node_options("phase_supervisor"))
         values = declare_parameters(self, settings.SHARED + settings.PHASE_SUPERVISOR)
         self._supervisor = cores.build_phase_supervisor(values, self.get_name()).supervisor
+        self.live = LiveParameters(
+            self,
+            settings.PHASE_SUPERVISOR,
+            values,
+            lambda changed: settings.phase_config(self.get_name(), changed),
+            self._supervisor.set_phase_config,
+            lambda: self._supervisor.phase,
+        )
         self._base_frame = cores.frames(self.get_name(), values).base
         self._joints: StampStore[conversions.JointSample] = StampStore()
         self._wrenches: StampStore[np.ndarray] = StampStore()

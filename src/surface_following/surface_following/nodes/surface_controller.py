@@ -8,6 +8,10 @@ publishes the desired tip, the tracking error, ``β̂`` and the normal-direction
 
 A core error during a step is a fault: the controller logs it, commands only the brake
 ``sat(−F_v q̇)`` from then on and exits with code 3 when stopped.
+
+The law's gains (Λ_p, F_v, Γ, λ_tn and its boundary layer, β_f) are live: ``ros2 param
+set`` changes them from the next step, refused while the newest status says TRANSITION,
+CONSTRAINED or SAFE_STOP (:mod:`surface_following.params.live`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from surface_following.graph import contract, conversions, diagnostics, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT, run_node
 from surface_following.params import cores, settings
+from surface_following.params.live import LiveParameters
 from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.errors import SurfaceFollowingError
 from surface_following_core.phase import Phase
@@ -47,6 +52,15 @@ class SurfaceControllerNode(Node):
         self._base_frame = cores.frames(self.get_name(), values).base
         self._timing = core.timing
         self._servo = core.servo
+        self._status_phase = (-1, Phase.FREE)  # the newest status received: stamp [ns], phase
+        self.live = LiveParameters(
+            self,
+            settings.SURFACE_CONTROLLER,
+            values,
+            lambda changed: settings.control_gains(self.get_name(), changed),
+            self._servo.set_gains,
+            lambda: self._status_phase[1],
+        )
         self._max_age_ns = core.max_input_age_ns  # None: lockstep
         self.free_running = {"older_inputs": 0, "stale_braked": 0, "skipped": 0}
         self._joints: StampStore[conversions.JointSample] = StampStore()
@@ -108,6 +122,8 @@ class SurfaceControllerNode(Node):
     def _on_status(self, message: DiagnosticArray) -> None:
         status = conversions.status_from_message(message)
         self._statuses.put(status.stamp_ns, status)
+        if status.stamp_ns >= self._status_phase[0]:  # a repeated older one is not news
+            self._status_phase = (status.stamp_ns, status.phase)
         self._try_step()
 
     def _on_wrench(self, message: WrenchStamped) -> None:

@@ -62,6 +62,9 @@ class ParameterSpec:
         low, high: inclusive range for numbers (and every element of a float list).
         choices: allowed values of a string parameter.
         pattern: regular expression a string parameter must match in full.
+        live: settable with ``ros2 param set`` while the node runs (declared writable; the
+            node validates and applies it, :mod:`surface_following.params.live`); every
+            other parameter is read-only.
     """
 
     name: str
@@ -71,6 +74,7 @@ class ParameterSpec:
     high: float | None = None
     choices: tuple[str, ...] | None = None
     pattern: str | None = None
+    live: bool = False
 
     @property
     def kind(self) -> type:
@@ -84,7 +88,9 @@ class ParameterSpec:
         text = self.description
         if self.choices:
             text += f" One of: {', '.join(self.choices)}."
-        descriptor = ParameterDescriptor(name=self.name, description=text, read_only=True)
+        if self.live:
+            text += " Live: ros2 param set applies it in free motion."
+        descriptor = ParameterDescriptor(name=self.name, description=text, read_only=not self.live)
         if self.low is not None and self.high is not None:
             if self.kind is int:
                 descriptor.integer_range = [
@@ -184,7 +190,7 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, 
 
     A value rclpy holds for a spec (from the parameter files, or ``-p``) replaces its
     default; it is checked, converted to the spec's type (YAML's ``5`` for a float is
-    5.0) and declared read-only with the spec's descriptor.
+    5.0) and declared with the spec's descriptor: read-only unless the spec is live.
 
     QoS overrides (``qos_overrides.*``) are rclpy's, declared with the endpoints they apply
     to (``graph/topics.py`` checks them).

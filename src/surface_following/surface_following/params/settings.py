@@ -12,6 +12,10 @@ them once under ``/**:``. Each node adds its own table. The builders turn checke
 into the core's frozen configs, each field from the parameter of the same name; only a
 field whose parameter has another name or unit is given by hand. A core ``ConfigError``
 (inconsistent values) is re-raised as :class:`ParameterError` naming the node.
+
+A spec with ``live=True`` can be changed with ``ros2 param set`` while its node runs; the
+node checks it, rebuilds its config with the same builder and refuses it in contact
+(:mod:`surface_following.params.live`). Every other parameter is read-only.
 """
 
 from __future__ import annotations
@@ -227,6 +231,9 @@ def ft_pipeline_config(node_name: str, values: Mapping[str, Any]) -> FtPipelineC
     )
 
 
+# live: the detector's impact threshold and penetration, and the two force limits (the
+# builder keeps them ordered). Not the contact threshold, the debounce, the dwell or the
+# windows (timing), nor constrained_on_arrival (the plan's logic).
 PHASE_SUPERVISOR = (
     S(
         "impact_force_threshold_n",
@@ -234,6 +241,7 @@ PHASE_SUPERVISOR = (
         "Normal force that counts towards an impact [N].",
         0.01,
         1000.0,
+        live=True,
     ),
     S("impact_debounce_samples", 3, "Consecutive servo steps above the impact threshold.", 1, 100),
     S(
@@ -242,6 +250,7 @@ PHASE_SUPERVISOR = (
         "Tip past the estimated wall by more than this is an impact [m]; 0 disables.",
         0.0,
         0.1,
+        live=True,
     ),
     S("contact_force_threshold_n", 2.0, "Normal force meaning 'in contact' [N].", 0.01, 1000.0),
     S(
@@ -271,6 +280,7 @@ PHASE_SUPERVISOR = (
         "brakes for the rest of the run); sized from the F/T sensor's range [N].",
         1.0,
         100000.0,
+        live=True,
     ),
     S(
         "sustained_force_limit_n",
@@ -279,6 +289,7 @@ PHASE_SUPERVISOR = (
         "(SAFE_STOP); above impact_force_threshold_n, below hard_force_limit_n [N].",
         1.0,
         100000.0,
+        live=True,
     ),
     S(
         "sustained_force_window_s",
@@ -303,27 +314,40 @@ def phase_config(node_name: str, values: Mapping[str, Any]) -> PhaseConfig:
     )
 
 
+# live: the law's motion and force gains (Λ_p, F_v, Γ, λ_tn and its boundary layer, β_f).
+# Not Λ_i: ∫e runs whatever Λ_i is, so switching it on would apply the integral so far at
+# once; not β_0 (read at start), the torque limits and the integral clamp (limits), or the
+# input age (timing).
 SURFACE_CONTROLLER = (
-    S("lambda_p_per_s", [30.0, 30.0], "Diagonal of Lambda_p [1/s].", 0.0, 1000.0),
+    S("lambda_p_per_s", [30.0, 30.0], "Diagonal of Lambda_p [1/s].", 0.0, 1000.0, live=True),
     S("lambda_i_per_s2", [0.0, 0.0], "Diagonal of Lambda_i [1/s^2].", 0.0, 10000.0),
-    S("f_v_nms_per_rad", [20.0, 5.0], "Diagonal of F_v [N·m·s/rad].", 0.0, 1000.0),
+    S("f_v_nms_per_rad", [20.0, 5.0], "Diagonal of F_v [N·m·s/rad].", 0.0, 1000.0, live=True),
     S(
         "gamma",
         [50.0, 50.0, 50.0],
         "Diagonal of Gamma; adaptation rate is its inverse.",
         1e-6,
         1e9,
+        live=True,
     ),
     S("beta_0", [2.0, 0.15, 0.2], "Initial estimate beta_0 = (p1, p2, p3) [kg·m^2].", 0.0, 100.0),
-    S("lambda_tn_nm", 2.0, "Gain of the discontinuous transition term [N·m].", 0.0, 100.0),
+    S(
+        "lambda_tn_nm",
+        2.0,
+        "Gain of the discontinuous transition term [N·m].",
+        0.0,
+        100.0,
+        live=True,
+    ),
     S(
         "boundary_layer_radps",
         0.0,
         "Boundary layer of sgn; 0 = the paper's law [rad/s].",
         0.0,
         10.0,
+        live=True,
     ),
-    S("beta_f", 0.05, "Force-integral gain beta_f [m/(N·s)].", 0.0, 1.0),
+    S("beta_f", 0.05, "Force-integral gain beta_f [m/(N·s)].", 0.0, 1.0, live=True),
     S(
         "force_integral_limit_ns",
         20.0,

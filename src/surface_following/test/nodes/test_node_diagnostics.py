@@ -9,13 +9,10 @@ graph in test/test_diagnostics.py.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -24,11 +21,9 @@ from surface_following.nodes.arm_sim import ArmSimNode
 from surface_following.nodes.ft_sensor import FtSensorNode
 from surface_following.nodes.phase_supervisor import PhaseSupervisorNode
 from surface_following.nodes.surface_controller import SurfaceControllerNode
-from surface_following.run.isolation import claim_domain_id
 from surface_following_core.phase import Phase
 from surface_following_core.task import SupervisorOutput
 
-CONFIG = Path(__file__).resolve().parents[4] / "config" / "paper.yaml"
 STEP_NS = 1_000_000  # config/paper.yaml: 1 kHz servo, 3 F/T samples per step
 TARE_SAMPLES = 300  # config/paper.yaml
 ZEROS = np.zeros(2)
@@ -40,18 +35,6 @@ FT_SENSOR_KEYS |= {"tare_service"}
 SUPERVISOR_KEYS = {"phase", "reason", "segment", "steps_answered", "sim_time_s", "impacts"}
 SUPERVISOR_KEYS |= {"force_limit_events", "unplanned_contacts", "wall_shift_m"}
 CONTROLLER_KEYS = {"mode", "phase", "steps_answered", "sim_time_s", "saturated_steps", "fault"}
-
-
-@pytest.fixture(scope="module")
-def ros() -> Iterator[None]:
-    """rclpy initialised with config/paper.yaml on a domain of this test's own."""
-    domain_id = claim_domain_id(set_environment=False)
-    with pytest.MonkeyPatch.context() as patch:
-        if "ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ:
-            patch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        rclpy.init(args=["--ros-args", "--params-file", str(CONFIG)], domain_id=domain_id)
-    yield
-    rclpy.try_shutdown()
 
 
 @pytest.fixture

@@ -141,3 +141,14 @@ def test_declared_parameters_are_read_only_and_typed_as_their_spec(context) -> N
     assert node.get_parameter("gains").value == [1.0, 2.0]
     assert node.get_parameter("gains").type_ == Parameter.Type.DOUBLE_ARRAY
     node.destroy_node()
+
+
+def test_a_live_spec_is_declared_writable_and_says_so_in_its_description(context) -> None:
+    live = ParameterSpec("gain", 2.0, "Gain [1/s].", 0.0, 10.0, live=True)
+    node = make_node(context)
+    declare_parameters(node, (*SPECS, live))
+    descriptor = node.describe_parameter("gain")
+    assert not descriptor.read_only
+    assert descriptor.description == "Gain [1/s]. Live: ros2 param set applies it in free motion."
+    assert node.describe_parameter("zeta_mm").read_only  # a spec is not live by default
+    node.destroy_node()
