@@ -291,6 +291,7 @@ def write_bag(
     run_twice: str | None = None,
     drop: Mapping[str, Iterable[int]] | None = None,
     vary_frames: bool = False,
+    extra: Mapping[str, tuple[str, Iterable[tuple[int, Any]]]] | None = None,
 ) -> Path:
     """Write the scenario to ``bag_dir``.
 
@@ -306,6 +307,8 @@ def write_bag(
         run_twice: a topic whose every message is written twice (two runs in one bag).
         drop: ``{topic: indices}``: messages left out (a recorder that lost them).
         vary_frames: see :func:`messages`.
+        extra: ``{topic: (msgtype, [(bag timestamp, message)])}``: more topics, which the
+            run's table does not know (a recorder's ``/parameter_events``).
     """
     values = dict(PARAMS if params is None else params)
     retyped = dict(retype or {})
@@ -325,6 +328,10 @@ def write_bag(
             if topic in retyped:
                 data = bytes(TS.serialize_cdr(_point(stamp, (0.0, 0.0)), retyped[topic]))
             entries.append((stamp, order, topic, data))
+    extra = dict(extra or {})
+    for order, (topic, (msgtype, items)) in enumerate(extra.items(), start=len(table)):
+        for stamp, message in items:
+            entries.append((stamp, order, topic, bytes(TS.serialize_cdr(message, msgtype))))
     entries.sort(key=lambda entry: (entry[0], entry[1]))
     writer = Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP)
     if params_mode in ("custom_json", "both"):
@@ -339,6 +346,8 @@ def write_bag(
             connections[topic] = writer.add_connection(
                 topic, retyped.get(topic, msgtype), typestore=TS
             )
+        for topic, (msgtype, _) in extra.items():
+            connections[topic] = writer.add_connection(topic, msgtype, typestore=TS)
         for stamp, _, topic, data in entries:
             writer.write(connections[topic], stamp, data)
     if params_mode == "sidecar_flat":

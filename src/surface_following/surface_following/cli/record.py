@@ -97,6 +97,9 @@ RECORD_DEPTH = 10_000
 # /clock value when a message is taken, so the pause is short then.
 BATCH_S = 0.02
 BATCH_SIM_TIME_S = 0.002
+# rclpy gives every node a publisher on these (this recorder's own may be the only one seen
+# when it subscribes): their sequence numbers are per publisher, so no gap is counted on them.
+EVERY_NODE_TOPICS = frozenset({"/parameter_events", "/rosout"})
 
 
 @dataclass
@@ -284,6 +287,12 @@ def subscription_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
     )
 
 
+def counts_sequence_gaps(name: str, publishers: int) -> bool:
+    """Whether gaps in the publication sequence numbers of topic ``name`` mean lost
+    messages: only with one publisher, and never on a topic that every node publishes."""
+    return publishers == 1 and name not in EVERY_NODE_TOPICS
+
+
 def offered_type_hash(endpoints: Sequence[TopicEndpointInfo]) -> str:
     """The ``RIHS01_…`` hash the publishers advertise, or "" if absent or inconsistent."""
     hashes = {str(e.topic_type_hash) for e in endpoints}
@@ -469,7 +478,8 @@ class RecorderNode(Node):
             self.get_logger().error(f"{name}: {error}; not recorded")
             self._skipped.add(name)
             return
-        entry = _Recorded(topic_id, name, message_type, single_publisher=len(endpoints) == 1)
+        single = counts_sequence_gaps(name, len(endpoints))
+        entry = _Recorded(topic_id, name, message_type, single_publisher=single)
         qos = subscription_qos(offered)
 
         def on_message(data: bytes, info: dict) -> None:

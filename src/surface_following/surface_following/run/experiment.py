@@ -52,7 +52,13 @@ from surface_following.run.isolation import DomainClaimError, choose_domain_id
 from surface_following.run.procstats import remove_unmapped
 
 MODES = ("direct", "transition")
+# The recorder takes the graph's topics (the start gate waits for its subscriptions) and
+# rclpy's own /parameter_events (rcl_interfaces/msg/ParameterEvent), where a node announces
+# every accepted `ros2 param set` of a live gain or threshold, so that the bag says what
+# ran. That one is not graph data: not in the start gate, never namespaced (rclpy publishes
+# it on the absolute name), and the bag loader ignores it.
 RECORDED = tuple(topics.GRAPH)
+PARAMETER_EVENTS = "/parameter_events"
 SIDECAR = "params.yaml"
 BAG_STAMPS = ("sim", "wall")  # the recorder's log times: /clock or system receive time
 
@@ -92,7 +98,7 @@ def record_command(
         raise ExperimentError(f"bag_stamps {bag_stamps!r} must be one of {BAG_STAMPS}")
     command = [str(executable("record")), "-o", str(run_dir), "--params-file", str(params_file)]
     names = resolved_names(naming, RECORDED)
-    command += list(names.values())
+    command += [*names.values(), PARAMETER_EVENTS]
     if any(path != name for path, name in names.items()):
         command += ["--custom-data", f"{TOPIC_NAMES_KEY}={json.dumps(names, sort_keys=True)}"]
     if bag_stamps == "sim":

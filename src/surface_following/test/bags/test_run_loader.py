@@ -198,6 +198,43 @@ def test_optional_topics_may_be_missing(tmp_path) -> None:
     assert loaded.temperature is None
 
 
+def parameter_event(stamp_ns: int, node: str, name: str, value: float):
+    """A ``/parameter_events`` message: ``node`` changed the double ``name`` to ``value``."""
+    types = sb.TS.types
+    double = types["rcl_interfaces/msg/ParameterValue"](
+        type=3,  # PARAMETER_DOUBLE
+        bool_value=False,
+        integer_value=0,
+        double_value=value,
+        string_value="",
+        byte_array_value=np.zeros(0, dtype=np.uint8),
+        bool_array_value=np.zeros(0, dtype=bool),
+        integer_array_value=np.zeros(0, dtype=np.int64),
+        double_array_value=np.zeros(0),
+        string_array_value=[],
+    )
+    return types["rcl_interfaces/msg/ParameterEvent"](
+        stamp=types["builtin_interfaces/msg/Time"](
+            sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9
+        ),
+        node=node,
+        new_parameters=[],
+        changed_parameters=[types["rcl_interfaces/msg/Parameter"](name=name, value=double)],
+        deleted_parameters=[],
+    )
+
+
+def test_a_topic_the_loader_does_not_know_is_ignored(tmp_path, run) -> None:
+    event = parameter_event(400 * sb.MS, "/surface_controller", "beta_f", 0.02)
+    extra = {"/parameter_events": ("rcl_interfaces/msg/ParameterEvent", [(400 * sb.MS, event)])}
+    with_events = load_run(sb.write_bag(tmp_path / "run", extra=extra))
+    with bags.open_bag(tmp_path / "run") as bag:
+        assert bag.topics["/parameter_events"].msgtype == "rcl_interfaces/msg/ParameterEvent"
+    np.testing.assert_array_equal(with_events.joint_states.position, run.joint_states.position)
+    np.testing.assert_array_equal(with_events.normal.force_n, run.normal.force_n)
+    assert with_events.params == run.params
+
+
 def test_a_repeated_lockstep_message_is_read_once(tmp_path) -> None:
     once = load_run(sb.write_bag(tmp_path / "once"))
     repeated = load_run(sb.write_bag(tmp_path / "repeated", duplicate=contract.TRUE_TIP))
