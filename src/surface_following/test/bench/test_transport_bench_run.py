@@ -57,6 +57,7 @@ def test_every_step_completes_and_every_worker_exits_zero(result: dict) -> None:
         topics.JOINT_STATES: CYCLES,
         topics.FT_RAW: expected[topics.FT_RAW],
         topics.FT_TEMPERATURE: expected[topics.FT_TEMPERATURE],
+        topics.PHASE: expected[topics.PHASE],  # for its ~/tare rule
     }
     assert result["workers"]["phase_supervisor"]["received"] == {
         topics.JOINT_STATES: CYCLES,
