@@ -219,8 +219,9 @@ def test_metadata_records_the_offered_qos_and_type_hash(recorded: RecordedRun) -
         channels = {c.topic: c for c in make_reader(stream).get_summary().channels.values()}
     for topic in topics.GRAPH:
         entry = info.topic(topic)
+        # /diagnostics: the publishers the recorder had seen when it subscribed (1 to 4)
         publishers = len(contract.NODES) if topic in UNSTEPPED_TOPICS else 1
-        assert len(entry.offered_qos) == publishers, topic  # /diagnostics: every node
+        assert 1 <= len(entry.offered_qos) <= publishers, topic
         for offered in entry.offered_qos:
             assert offered["reliability"] == "reliable", topic
             expected = "transient_local" if topic in LATCHED_TOPICS else "volatile"
