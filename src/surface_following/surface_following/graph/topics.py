@@ -14,6 +14,7 @@ same rules (:func:`resolved_gate`).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from enum import Enum
 from typing import Any
@@ -154,10 +155,12 @@ def overriding_options(node: Node, name: str, kind: str) -> QoSOverridingOptions
 
 def create_publisher(node: Node, name: str) -> Publisher:
     """A publisher of topic ``name`` on ``node`` with the contract's type and QoS."""
+    # a copy: rclpy writes the overrides into the profile it is given, which would change
+    # the contract's profile for every endpoint created after (a composed process)
     return node.create_publisher(
         message_type(name),
         relative(name),
-        profile(name),
+        copy.copy(profile(name)),
         qos_overriding_options=overriding_options(node, name, "publisher"),
     )
 
@@ -168,7 +171,7 @@ def create_subscription(
     """A subscription of ``node`` to topic ``name`` with the contract's type and QoS;
     ``latest_only`` keeps only the newest message (depth 1: free-running, where a reader
     that fell behind must skip to the present, not work through a backlog)."""
-    qos = profile(name)
+    qos = copy.copy(profile(name))  # a copy, as in create_publisher
     if latest_only:
         qos = QoSProfile(
             history=qos.history, depth=1, reliability=qos.reliability, durability=qos.durability

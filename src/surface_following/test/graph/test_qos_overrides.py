@@ -108,6 +108,18 @@ def test_a_best_effort_raw_subscription_is_taken_free_running(tmp_path: Path) ->
             node.destroy_node()
 
 
+def test_an_override_leaves_the_contracts_profiles_as_they_are(tmp_path: Path) -> None:
+    """rclpy writes overrides into the profile it is given: a shared one would carry a
+    best-effort override to every endpoint created after it (a composed process)."""
+    policies = {"reliability": "best_effort", "depth": 50}
+    with ros_context(overrides_file(tmp_path, "wall", policies)):
+        node = FtSensorNode()
+        node.destroy_node()
+    for topic in (topics.FT_RAW, topics.JOINT_STATES, topics.FT_WRENCH):
+        assert topics.profile(topic).reliability == QoSReliabilityPolicy.RELIABLE, topic
+        assert topics.profile(topic).depth == 1000, topic
+
+
 def test_a_best_effort_raw_subscription_is_refused_in_lockstep(tmp_path: Path) -> None:
     path = overrides_file(tmp_path, "lockstep", {"reliability": "best_effort"})
     refused = pytest.raises(InvalidQosOverridesError, match="the lockstep needs every message")
