@@ -152,10 +152,13 @@ def run_arm_sim(
                 assert time.monotonic() < deadline, "arm_sim did not come up"
                 assert process.poll() is None, log_path.read_text()
                 executor.spin_once(timeout_sec=0.05)
+            # started: the reply, or step 0's joint state (rmw_fastrtps drops a reply whose
+            # reader has not matched yet, "failed to send response", with both cores loaded)
             future = start.call_async(Trigger.Request())
-            executor.spin_until_future_complete(future, timeout_sec=10.0)
-            assert future.result() is not None
-            assert future.result().success
+            while not future.done() and 0 not in probe.states:
+                assert time.monotonic() < deadline, "arm_sim neither answered nor started"
+                executor.spin_once(timeout_sec=0.02)
+            assert future.result() is None or future.result().success
             while process.poll() is None and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.02)
                 arrived = interrupt_at_step is not None and interrupt_at_step * MS in probe.states

@@ -245,8 +245,11 @@ def run_graph(
     start_service = node.resolve_service_name(topics.relative(topics.START_SERVICE))
     sim_time_ns = [0]
 
+    clock_seen = [False]  # arm_sim publishes /clock from step 0: the run has started
+
     def on_clock(message: Clock) -> None:
         sim_time_ns[0] = conversions.from_time(message.clock)
+        clock_seen[0] = True
 
     node.create_subscription(Clock, topics.CLOCK, on_clock, PROGRESS)
     # bringup's own readers (the /clock progress) count like any reporter's
@@ -269,10 +272,16 @@ def run_graph(
         client = node.create_client(Trigger, start_service)
         if not client.wait_for_service(timeout_sec=match_timeout_s):
             raise BringupError(f"service {start_service} did not appear")
+        # The reply can be lost although the call was served: Fast DDS's rmw drops a response
+        # when the client's reply reader has not matched yet ("failed to send response",
+        # seen with both cores loaded). A /clock message says the run began all the same.
         future = client.call_async(Trigger.Request())
-        rclpy.spin_until_future_complete(node, future, timeout_sec=match_timeout_s)
-        if future.result() is None or not future.result().success:
-            raise BringupError(f"{start_service} refused: {future.result()}")
+        deadline = time.monotonic() + match_timeout_s
+        while not future.done() and not clock_seen[0] and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        refused = future.done() and not future.result().success
+        if refused or not (future.done() or clock_seen[0]):
+            raise BringupError(f"{start_service} refused or unanswered: {future.result()}")
         arm_sim = children[0]
         started = time.monotonic()
         deadline = started + run_timeout_s
