@@ -133,22 +133,23 @@ def run_and_kill(
                 f"\n(test: the probe had not received arm_sim's end {END_GUARD_S} s later)"
             )
     finally:
-        stop_bringup(bringup)
+        stop_process(bringup)
         probe.close()
     return KillRun(capture=capture, trigger=trigger, victim=victim, log_dir=log_dir)
 
 
-def stop_bringup(bringup: subprocess.Popen, guard_s: float = 30.0) -> None:
-    """End a bringup still running (a failed test): SIGINT, on which it stops its nodes;
-    SIGKILL if it has not ended ``guard_s`` later."""
-    if bringup.poll() is not None:
+def stop_process(process: subprocess.Popen, guard_s: float = 30.0) -> None:
+    """End a process still running (a bringup after a failed test, a node): SIGINT, on
+    which it stops cleanly (bringup stops its nodes); SIGKILL if it has not ended
+    ``guard_s`` later."""
+    if process.poll() is not None:
         return
-    bringup.send_signal(signal.SIGINT)
+    process.send_signal(signal.SIGINT)
     try:
-        bringup.wait(timeout=guard_s)
+        process.wait(timeout=guard_s)
     except subprocess.TimeoutExpired:
-        bringup.kill()
-        bringup.wait()
+        process.kill()
+        process.wait()
 
 
 def wait_for_event(

@@ -18,7 +18,7 @@ import subprocess
 import threading
 from pathlib import Path
 
-from graph_kill import StatusView, statuses, stop_bringup, wait_for_event
+from graph_kill import StatusView, statuses, stop_process, wait_for_event
 from graph_probe import GraphProbe, graph_command, run_end
 from spinner import Spinner
 from std_srvs.srv import Trigger
@@ -93,7 +93,7 @@ def test_tare_is_accepted_while_free_refused_in_contact_and_the_run_completes(
         output, _ = bringup.communicate(timeout=RUN_GUARD_S)
         ended = probe.wait_for_end()
     finally:
-        stop_bringup(bringup)
+        stop_process(bringup)
         spinner.close()
         probe.close()
 

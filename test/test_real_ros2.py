@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from graph_kill import stop_process
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 from recording import RUN_TIMEOUT_S, RecordedRun, record_graph, wait_until
@@ -159,12 +160,7 @@ def test_ros2_param_describe_shows_the_spec_of_a_running_arm_sims_parameter(
     try:
         result = ros2("param", "describe", "/arm_sim", "zeta_mm", "--no-daemon", "--timeout", "60")
     finally:
-        arm_sim.send_signal(signal.SIGINT)
-        try:
-            arm_sim.wait(timeout=CLI_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            arm_sim.kill()
-            arm_sim.wait()
+        stop_process(arm_sim, CLI_TIMEOUT_S)
         log.close()
     assert result.returncode == 0, result.stdout
     (spec,) = (s for s in settings.ARM_SIM if s.name == "zeta_mm")

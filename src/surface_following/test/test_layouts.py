@@ -19,6 +19,7 @@ from typing import Any
 
 import pytest
 import yaml
+from ament_index_python.packages import get_package_share_directory
 
 from surface_following.graph import contract
 from surface_following.graph.conversions import STATUS_NAME, supervisor_status
@@ -404,11 +405,8 @@ def test_plotjuggler_series_check_rejects_renamed_names_and_string_keys() -> Non
 
 
 def test_layouts_are_installed_in_the_share_directory() -> None:
-    ament_index = pytest.importorskip("ament_index_python.packages")
-    try:
-        share = Path(ament_index.get_package_share_directory("surface_following"))
-    except ament_index.PackageNotFoundError:
-        pytest.skip("surface_following is not installed in this environment (./sf setup)")
+    # the build installs the package before its tests run: not found is a failure
+    share = Path(get_package_share_directory("surface_following"))
     for source in (FOXGLOVE, PLOTJUGGLER):
         installed = share / "layouts" / source.name
         assert installed.is_file(), f"{installed} missing: run ./sf setup"
