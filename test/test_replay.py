@@ -203,6 +203,28 @@ def test_replay_offers_each_topic_the_qos_recorded_in_the_bag(small_bag) -> None
     assert offered[POINTS].reliability == QoSReliabilityPolicy.RELIABLE
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_publishing_ends_replay_with_130_and_no_traceback(
+    small_bag, signum: signal.Signals
+) -> None:
+    """At ``--rate max --loop`` a signal lands between two publishes: with rclpy's handler
+    the context was shut down at once and the next publish raised an RCLError (exit 1)."""
+    probe = Probe({POINTS: (PointStamped, LOCKSTEP)})
+    replayer = subprocess.Popen(
+        [*REPLAY, str(small_bag), "--loop", "--rate", "max"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        assert probe.wait_for(lambda: len(probe.payloads[POINTS]) >= 200, 60.0)  # looping
+    finally:
+        replayer.send_signal(signum)
+        out, err = replayer.communicate(timeout=30)
+        probe.close()
+    assert replayer.returncode == 130, out.decode() + err.decode()
+    assert "Traceback" not in err.decode()
+
+
 def test_replay_remaps_a_topic_and_generates_the_clock_from_the_bag(small_bag) -> None:
     remapped = "/remapped/point"
     probe = Probe(

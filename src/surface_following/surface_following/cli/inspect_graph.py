@@ -12,6 +12,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -158,6 +159,26 @@ def _note_signal(signum: int, _frame: object) -> None:
     _signals_received.append(signum)
 
 
+def note_signals() -> dict[int, Any]:
+    """Note SIGINT and SIGTERM for :func:`check_signals` instead of acting on them; returns
+    the handlers replaced (for :func:`restore_signals`). rclpy's own handlers must then be
+    off (``SignalHandlerOptions.NO``): they shut the context down at once, and whatever
+    rclpy call came next (a publish) failed with an RCLError."""
+    _signals_received.clear()
+    return {s: signal.signal(s, _note_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def restore_signals(previous: dict[int, Any]) -> None:
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
+
+
+def check_signals() -> None:
+    """KeyboardInterrupt if SIGINT or SIGTERM has arrived since :func:`note_signals`."""
+    if _signals_received:
+        raise KeyboardInterrupt(signal.Signals(_signals_received[0]).name)
+
+
 def spin(node: Node, timeout_s: float = 0.05) -> None:
     """``rclpy.spin_once``, then KeyboardInterrupt if SIGINT or SIGTERM has arrived.
 
@@ -166,8 +187,7 @@ def spin(node: Node, timeout_s: float = 0.05) -> None:
     handler can land in rclpy's C++ code, which turns it into a RuntimeError.
     """
     rclpy.spin_once(node, timeout_sec=timeout_s)
-    if _signals_received:
-        raise KeyboardInterrupt(signal.Signals(_signals_received[0]).name)
+    check_signals()
 
 
 def run_tool(tool: str, body: Callable[[Node], int]) -> int:
@@ -177,8 +197,7 @@ def run_tool(tool: str, body: Callable[[Node], int]) -> int:
     handlers are not installed: they shut the context down at once, and whatever rclpy
     call came next (the tool busy with messages, not waiting) failed with an RCLError.
     """
-    _signals_received.clear()
-    previous = {s: signal.signal(s, _note_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = note_signals()
     node: Node | None = None
     try:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
@@ -193,5 +212,4 @@ def run_tool(tool: str, body: Callable[[Node], int]) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+        restore_signals(previous)

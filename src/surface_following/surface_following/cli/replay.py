@@ -66,13 +66,14 @@ from rclpy.qos import (
     QoSProfile,
     QoSReliabilityPolicy,
 )
+from rclpy.signals import SignalHandlerOptions
 from rclpy.validate_full_topic_name import validate_full_topic_name
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosReliability
 from rosgraph_msgs.msg import Clock
 
 from surface_following import bags
 from surface_following.bags import Bag, BagError, RawMessage
-from surface_following.cli import inspect_tools
+from surface_following.cli import inspect_graph, inspect_tools
 from surface_following.cli.inspect_tools import InspectError, MessageTypeError
 from surface_following.graph import dds_profile
 from surface_following.graph.match_report import MatchReporter, MatchReports
@@ -310,7 +311,7 @@ class ReplayNode(Node):
                     f"while holding a message stamped {stamp_ns} ns",
                     EXIT_TIMEOUT,
                 )
-            rclpy.spin_once(self, timeout_sec=0.01)
+            inspect_graph.spin(self, 0.01)
 
     # start -----------------------------------------------------------------------------
 
@@ -350,7 +351,7 @@ class ReplayNode(Node):
                     f"still waiting after {plan.wait_timeout_s:g} s for: {', '.join(missing)}",
                     EXIT_TIMEOUT,
                 )
-            rclpy.spin_once(self, timeout_sec=0.05)
+            inspect_graph.spin(self, 0.05)
 
     def _expected_matches(self, by_output: dict[str, Publisher]) -> dict[str, tuple[int, int]]:
         """topic -> (publishers, subscribers) a reporting node must have matched at least:
@@ -372,6 +373,7 @@ class ReplayNode(Node):
         origin_ns: int | None = None
         last_clock: int | None = None
         for count, (topic, _, log_ns, data) in enumerate(messages):
+            inspect_graph.check_signals()
             bag_start = log_ns if bag_start is None else bag_start
             if plan.rate is not None:
                 self._sleep_until(wall_start + (log_ns - bag_start) / (NS_PER_S * plan.rate))
@@ -391,7 +393,7 @@ class ReplayNode(Node):
                 if not self.context.ok():
                     raise ExternalShutdownException
                 if self._follow_sub is not None:
-                    rclpy.spin_once(self, timeout_sec=0.0)
+                    inspect_graph.spin(self, 0.0)
         if self._clock_publisher is not None and last_clock is not None and last_clock != log_ns:
             self._publish_clock(log_ns)  # the bag's last time, even between two clock periods
 
@@ -417,8 +419,9 @@ class ReplayNode(Node):
 
     def _sleep_until(self, wall_s: float) -> None:
         while (left := wall_s - time.monotonic()) > 0:
+            inspect_graph.check_signals()
             if self._follow_sub is not None:
-                rclpy.spin_once(self, timeout_sec=min(left, 0.01))
+                inspect_graph.spin(self, min(left, 0.01))
             else:
                 time.sleep(min(left, 0.05))
 
@@ -591,7 +594,8 @@ def main(args: list[str] | None = None) -> int:
         print(f"replay: error: {error}", file=sys.stderr)
         return error.code if isinstance(error, ReplayError) else EXIT_INPUT
     dds_profile.apply_default()
-    rclpy.init(args=[])
+    previous = inspect_graph.note_signals()  # SIGINT/SIGTERM: 130 at the next message
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node: ReplayNode | None = None
     try:
         node = ReplayNode(plan)
@@ -628,6 +632,7 @@ def main(args: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        inspect_graph.restore_signals(previous)
 
 
 if __name__ == "__main__":
