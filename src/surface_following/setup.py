@@ -25,6 +25,7 @@ EXECUTABLES = {
     "topics": "surface_following.cli.inspect_tools:topics_main",
     "echo": "surface_following.cli.inspect_tools:echo_main",
     "hz": "surface_following.cli.inspect_tools:hz_main",
+    "lifecycle": "surface_following.cli.inspect_tools:lifecycle_main",
 }
 
 setup(

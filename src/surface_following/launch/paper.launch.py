@@ -2,7 +2,9 @@
 
 Starts the four nodes of the graph (``arm_sim``, ``ft_sensor``, ``phase_supervisor``,
 ``surface_controller``) with the installed ``config/paper.yaml`` and ends when ``arm_sim``
-has run the scenario. Arguments (``name:=value``):
+has run the scenario. ``arm_sim`` and ``ft_sensor`` are managed (lifecycle) nodes that
+configure and activate themselves (their ``autostart`` parameter); ``ros2 lifecycle`` sees
+and drives them as any managed node. Arguments (``name:=value``):
 
 - ``zeta_mm`` (default 0.0): the constraint uncertainty, to ``arm_sim`` [mm];
 - ``mode`` (transition | direct): the contact transition strategy, to every node;
@@ -22,7 +24,7 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, Shutdown
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 
@@ -75,7 +77,9 @@ def generate_launch_description() -> LaunchDescription:
                 default_value=paper_yaml,
                 description="A parameter file applied over config/paper.yaml.",
             ),
-            Node(
+            # The drivers are managed nodes; their own autostart parameter (default true)
+            # configures and activates them, so that no lifecycle event is needed here.
+            LifecycleNode(
                 package="surface_following",
                 executable="arm_sim",
                 name="arm_sim",
@@ -84,6 +88,14 @@ def generate_launch_description() -> LaunchDescription:
                 parameters=[paper_yaml, extra_params, arm_sim_overrides],
                 # arm_sim exits when the scenario is over; the launch then stops the others
                 on_exit=[Shutdown(reason="arm_sim finished the scenario")],
+            ),
+            LifecycleNode(
+                package="surface_following",
+                executable="ft_sensor",
+                name="ft_sensor",
+                namespace="",
+                output="screen",
+                parameters=[paper_yaml, extra_params, task],
             ),
             *(
                 Node(
@@ -94,7 +106,7 @@ def generate_launch_description() -> LaunchDescription:
                     output="screen",
                     parameters=[paper_yaml, extra_params, task],
                 )
-                for name in ("ft_sensor", "phase_supervisor", "surface_controller")
+                for name in ("phase_supervisor", "surface_controller")
             ),
         ]
     )

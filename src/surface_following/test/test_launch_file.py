@@ -35,6 +35,7 @@ PACKAGE = "surface_following"
 LAUNCH_FILE = Path(__file__).resolve().parents[1] / "launch" / "paper.launch.py"
 SOURCE = LAUNCH_FILE.read_text(encoding="utf-8")
 VALUE_TYPES = {"float": float, "int": int, "str": str}  # launch converts with type(text)
+NODE_ACTIONS = frozenset({"Node", "LifecycleNode"})  # launch_ros's actions that start a node
 
 
 class UnreadableLaunchFileError(Exception):
@@ -49,6 +50,7 @@ class LaunchNode:
     executable: Any
     name: Any
     namespace: Any
+    action: str = "Node"  # or LifecycleNode
     files: list[ast.expr] = field(default_factory=list)
     overrides: dict[str, ast.expr] = field(default_factory=dict)
 
@@ -103,6 +105,7 @@ class LaunchFileReader:
         node = LaunchNode(
             *(self.literal(keywords.get(key)) for key in ("package", "executable", "name")),
             namespace=self.literal(keywords.get("namespace")),
+            action=_called(call),
         )
         parameters = self.resolve(keywords.get("parameters", ast.List(elts=[])))
         if not isinstance(parameters, ast.List):
@@ -193,7 +196,7 @@ def node_calls(tree: ast.AST) -> list[ast.Call]:
         if (
             isinstance(comp, ast.ListComp | ast.GeneratorExp)
             and isinstance(comp.elt, ast.Call)
-            and _called(comp.elt) == "Node"
+            and _called(comp.elt) in NODE_ACTIONS
         ):
             (loop,) = comp.generators
             if not isinstance(loop.target, ast.Name):
@@ -204,7 +207,7 @@ def node_calls(tree: ast.AST) -> list[ast.Call]:
     plain = [
         node
         for node in ast.walk(tree)
-        if isinstance(node, ast.Call) and _called(node) == "Node" and id(node) not in looped
+        if isinstance(node, ast.Call) and _called(node) in NODE_ACTIONS and id(node) not in looped
     ]
     return plain + expanded
 
@@ -244,6 +247,9 @@ def structure_problems(reader: LaunchFileReader) -> list[str]:
             problems.append(f"node {node.name}: no executable {node.executable!r} in {scripts}")
         elif node.executable != node.name:  # contract.NODES: ros2 run names and node names
             problems.append(f"node {node.name} runs executable {node.executable!r}")
+        action = "LifecycleNode" if node.name in settings.MANAGED_NODES else "Node"
+        if node.action != action:
+            problems.append(f"node {node.name}: started by {node.action}, not {action}")
         if node.namespace != "":
             problems.append(
                 f"node {node.name}: namespace {node.namespace!r}: without namespace='' "
@@ -423,7 +429,8 @@ ARM_SIM_NAMESPACE = 'name="arm_sim",\n                namespace="",'
     ("old", "new", "expected"),
     [
         ('executable="arm_sim"', 'executable="arm_simm"', "no executable 'arm_simm'"),
-        ('("ft_sensor",', '("ft_sensr",', "not the contract's"),
+        ('("phase_supervisor",', '("phase_supervisr",', "not the contract's"),
+        ("LifecycleNode(\n", "Node(\n", "arm_sim: started by Node, not LifecycleNode"),
         ("executable=name", 'executable="ft_sensor"', "runs executable 'ft_sensor'"),
         ('"config", "paper.yaml"', '"config", "paper.yml"', "no file"),
         ('"zeta_mm": ParameterValue', '"zeta_m": ParameterValue', "does not declare"),

@@ -1,17 +1,19 @@
-"""topics, echo, hz: the graph inspection tools that stand in for ros2cli.
+"""topics, echo, hz, lifecycle: the graph inspection tools that stand in for ros2cli.
 
 ``topics [TOPIC]`` ≈ ``ros2 topic list -v`` / ``ros2 topic info -v``: names, types,
 publisher and subscriber counts (the tool's own node is not counted). ``echo TOPIC`` ≈
 ``ros2 topic echo``: every message as a YAML document followed by ``---``, the type taken
 from the graph and the QoS from what the publishers offer. ``hz TOPIC`` ≈ ``ros2 topic hz``:
 average rate and the min/max/std of the period over a sliding window, from receive times
-(or from header stamps with ``--use-header-stamp``).
+(or from header stamps with ``--use-header-stamp``). ``lifecycle NODE [TRANSITION]`` ≈
+``ros2 lifecycle get`` / ``set``: a managed node's state, or the state a transition left.
 
 Each line is flushed as it is printed, so a pipe or a file gets it at once. Exit codes: 0
-done, 1 a topic that did not appear or messages that did not arrive in time, 2 a usage
-error, 130 interrupted (SIGINT or SIGTERM, without a traceback).
+done, 1 a topic (or node) that did not appear, messages that did not arrive in time or a
+transition that failed, 2 a usage error, 130 interrupted (SIGINT or SIGTERM, without a
+traceback).
 
-This module holds the three tools (arguments, the loop of each); their helpers are in
+This module holds the four tools (arguments, the loop of each); their helpers are in
 :mod:`.inspect_values` (message types, YAML, field paths, stamps, rates) and
 :mod:`.inspect_graph` (topics and endpoints, reader QoS, discovery, the hidden node).
 """
@@ -53,6 +55,7 @@ from surface_following.cli.inspect_values import (
     to_yaml,
     type_name_of,
 )
+from surface_following.graph import lifecycle
 from surface_following.graph.match_report import MatchReporter
 
 # The three tools, and the helpers replay (and the replay tests) import from here.
@@ -361,7 +364,52 @@ def _positive_int(text: str) -> int:
     return value
 
 
-TOOLS = {"topics": topics_main, "echo": echo_main, "hz": hz_main}
+# --- lifecycle ---
+
+
+def lifecycle_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lifecycle",
+        description="Print a managed node's lifecycle state, or take it through a transition "
+        "(ros2 lifecycle get / set).",
+    )
+    parser.add_argument("node", help="the managed node, e.g. /arm_sim")
+    parser.add_argument(
+        "transition", nargs="?", choices=sorted(lifecycle.GOALS), help="the transition to ask for"
+    )
+    parser.add_argument(
+        "--timeout",
+        type=_positive_float,
+        default=10.0,
+        metavar="S",
+        help="how long to wait for the node and its answer [s] (default 10)",
+    )
+    return parser
+
+
+def lifecycle_main(args: list[str] | None = None) -> int:
+    """Get or set a managed node's lifecycle state (≈ ros2 lifecycle get / set)."""
+    options = lifecycle_parser().parse_args(args)
+
+    def body(node: Node) -> int:
+        client = lifecycle.LifecycleClient(node, absolute(options.node), lambda t: spin(node, t))
+        try:
+            client.wait_for_services(options.timeout)
+            if options.transition is None:
+                _print_line(client.state(options.timeout))
+                return EXIT_OK
+            reached = client.change(options.transition, options.timeout)
+        except lifecycle.LifecycleError as error:
+            raise InspectError(str(error)) from error
+        if reached != lifecycle.GOALS[options.transition]:
+            raise InspectError(f"{client.target}: {options.transition} left it {reached}")
+        _print_line(f"{options.transition}: {reached}")
+        return EXIT_OK
+
+    return run_tool("lifecycle", body)
+
+
+TOOLS = {"topics": topics_main, "echo": echo_main, "hz": hz_main, "lifecycle": lifecycle_main}
 
 
 def main(args: list[str] | None = None) -> int:

@@ -153,11 +153,13 @@ def overriding_options(node: Node, name: str, kind: str) -> QoSOverridingOptions
     return QoSOverridingOptions(OVERRIDE_POLICIES, callback=check)
 
 
-def create_publisher(node: Node, name: str) -> Publisher:
-    """A publisher of topic ``name`` on ``node`` with the contract's type and QoS."""
+def create_publisher(node: Node, name: str, lifecycle: bool = False) -> Publisher:
+    """A publisher of topic ``name`` on ``node`` with the contract's type and QoS;
+    ``lifecycle``: a lifecycle publisher of a managed node (silent until activated)."""
+    create = node.create_lifecycle_publisher if lifecycle else node.create_publisher
     # a copy: rclpy writes the overrides into the profile it is given, which would change
     # the contract's profile for every endpoint created after (a composed process)
-    return node.create_publisher(
+    return create(
         message_type(name),
         relative(name),
         copy.copy(profile(name)),

@@ -46,15 +46,14 @@ import numpy as np
 import rclpy.signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.duration import Duration
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from surface_following.graph import contract, conversions, diagnostics, topics
 from surface_following.graph.match_report import MatchReports
+from surface_following.nodes.managed import ManagedNode
 from surface_following.nodes.node_main import run_node
 from surface_following.params import cores, settings
-from surface_following.params.parameters import declare_parameters, node_options
 from surface_following.sim import actuator_safety
 from surface_following.sim.actuator_safety import (
     CommandCheck,
@@ -64,7 +63,7 @@ from surface_following.sim.actuator_safety import (
     SafetyReport,
 )
 from surface_following.sim.deadline import CommandDeadline
-from surface_following.sim.plant import StepResult
+from surface_following.sim.plant import ArmPlant, StepResult
 
 MATCH_SETTLE_POLLS = 10  # x 50 ms
 LATCHED_ACK_WAIT = Duration(seconds=1.0)  # at start, for the safety topic's 'waiting'
@@ -85,70 +84,107 @@ _LEVELS = {
 }
 
 
-class ArmSimNode(Node):
-    """Converts commands to torques for the plant and the plant's results to messages."""
+class ArmSimNode(ManagedNode):
+    """Converts commands to torques for the plant and the plant's results to messages.
+
+    A managed node (:mod:`surface_following.nodes.managed`): configure builds the plant and
+    the endpoints, activate lets a run start, deactivate brakes a run under way to a stop
+    (the run is then over: cleanup and configure again for a new one). While not active,
+    commands are counted and ignored: no torque reaches the plant.
+    """
 
     def __init__(self) -> None:
-        super().__init__("arm_sim", **node_options("arm_sim"))
-        values = declare_parameters(self, settings.SHARED + settings.ARM_SIM)
-        core = cores.build_arm_sim(values, self.get_name())
-        self._frames = cores.frames(self.get_name(), values)
+        super().__init__("arm_sim", settings.SHARED + settings.ARM_SIM)
+        self._start_when_matched = self.values["start_when_matched"]
+        self._retransmit_after_s = self.values["retransmit_after_s"]
+        self._lock = threading.RLock()  # free-running: the tick thread and the callbacks
+        self._plant: ArmPlant | None = None  # configured
+        self.ignored_commands = 0  # commands that came while the node was not active
+        self.stop_requested = False
+        self.done = False
+        self.exit_code = 0
+        self.create_service(Trigger, topics.relative(topics.START_SERVICE), self._on_start)
+        # started by hand: the other nodes' reports say when every lockstep pair matched
+        self._reports = MatchReports(self) if self._start_when_matched else None
+        self.diagnostics = diagnostics.Updater(
+            self, contract.ARM_SIM, self.summary, self.values["diagnostics_period_s"], self._sim_ns
+        )
+
+    def configure(self) -> None:
+        """The plant at its initial state, a run not yet started, the endpoints."""
+        core = cores.build_arm_sim(self.values, self.get_name())
+        self._frames = cores.frames(self.get_name(), self.values)
         self._timing = core.timing
-        self._plant = core.plant()
         self._last_step = core.last_step
         self._clock_every_steps = core.clock_every_steps
-        self._start_when_matched = values["start_when_matched"]
+        self._start_timeout_s = core.start_timeout_s
+        self._command_timeout_s = core.command_timeout_s
+        self._brake_max_steps = core.brake_max_steps
+        self._deadline = core.deadline  # None: lockstep
         self._step = -1  # not started
         self._matched_polls = 0
         self._recent: list[StepResult] = []
         self._published_at = 0.0
-        self._retransmit_after_s = values["retransmit_after_s"]
-        self._start_timeout_s = core.start_timeout_s
-        self._command_timeout_s = core.command_timeout_s
         self._watchdog = CommandWatchdog(WATCHDOG_MAX_POLL_GAP_S)
-        self._brake_max_steps = core.brake_max_steps
-        self._deadline = core.deadline  # None: lockstep
-        self._lock = threading.RLock()  # free-running: the tick thread and the callbacks
         self._arrived: dict[int, np.ndarray] = {}  # wall: the awaited step's command
         self._sent_at: dict[int, float] = {}  # wall: stamp → when its state was published
         self.latencies_s: list[float] = []  # wall: command arrival − its state's publication
         self._brake_steps = 0
-        self._brake_exit_code = 0
+        self._brake_exit_code: int | None = None
         self._safety = SafetyCounters()
         self._report = SafetyReport(SAFETY_REPORT_EVERY_STEPS)
         self._reject_log = LogThrottle(REJECT_LOG_PERIOD_S)
         self._wait_log = LogThrottle(WAIT_LOG_PERIOD_S)
         self.retransmissions = 0
-        self.stop_requested = False
-        self.done = False
-        self.exit_code = 0
-        self._clock_publisher = topics.create_publisher(self, topics.CLOCK)
-        self._joints = topics.create_publisher(self, topics.JOINT_STATES)
-        self._raw = topics.create_publisher(self, topics.FT_RAW)
-        self._temperature = topics.create_publisher(self, topics.FT_TEMPERATURE)
-        self._contact = topics.create_publisher(self, topics.TRUE_CONTACT)
-        self._tip = topics.create_publisher(self, topics.TRUE_TIP)
-        self._safety_publisher = topics.create_publisher(self, topics.ARM_SAFETY)
-        topics.create_subscription(
-            self, topics.JOINT_COMMANDS, self._on_command, latest_only=self._deadline is not None
+        self._plant = core.plant()
+        self._clock_publisher = self.publisher(topics.CLOCK)
+        self._joints = self.publisher(topics.JOINT_STATES)
+        self._raw = self.publisher(topics.FT_RAW)
+        self._temperature = self.publisher(topics.FT_TEMPERATURE)
+        self._contact = self.publisher(topics.TRUE_CONTACT)
+        self._tip = self.publisher(topics.TRUE_TIP)
+        # the drives' state is visible in every state: not a lifecycle publisher
+        self._safety_publisher = self.own(topics.create_publisher(self, topics.ARM_SAFETY))
+        self.own(
+            topics.create_subscription(
+                self,
+                topics.JOINT_COMMANDS,
+                self._on_command,
+                latest_only=self._deadline is not None,
+            )
         )
-        self.create_service(Trigger, topics.relative(topics.START_SERVICE), self._on_start)
-        # started by hand: the other nodes' reports say when every lockstep pair matched
-        self._reports = MatchReports(self) if self._start_when_matched else None
         self._gate = topics.resolved_gate(self, topics.LOCKSTEP_MATCHES)
-        self._match_timer = self.create_timer(0.05, self._start_if_matched)
+        self._match_timer = self.own(self.create_timer(0.05, self._start_if_matched))
         self._report_safety()
-        self.diagnostics = diagnostics.Updater(
-            self, contract.ARM_SIM, self.summary, values["diagnostics_period_s"], self._sim_ns
-        )
+
+    def release(self) -> None:
+        with self._lock:
+            if self._plant is not None:
+                self._plant.close()
+            self._plant = None
+
+    def deactivate(self) -> None:
+        """Brake a run under way until the joints are still (published), then stop it."""
+        with self._lock:
+            if self._safety.state == "running":
+                self.get_logger().warn("deactivate: braking the run to a stop")
+                self._start_brake(None)
+
+    @property
+    def final_stamp_ns(self) -> int:
+        """Once ``done``: the stamp of the run's last step [ns] (the plant's time)."""
+        return self._sim_ns()
 
     def _sim_ns(self) -> int:
-        return self._plant.time_ns
+        return 0 if self._plant is None else self._plant.time_ns
 
     def summary(self) -> diagnostics.Summary:
         """``/diagnostics``: the drives' state, fault and counters (those of /arm_sim/safety),
         the step, the sim time and the retransmissions, at /arm_sim/safety's level."""
+        lifecycle = {"lifecycle": self.lifecycle_state, "ignored_commands": self.ignored_commands}
         with self._lock:
+            if self._plant is None:  # unconfigured: no plant, no run
+                return diagnostics.summary_of("OK", self.lifecycle_state, lifecycle)
             safety = self._safety
             values = {
                 **dict(safety.key_values()),
@@ -156,6 +192,7 @@ class ArmSimNode(Node):
                 "last_step": self._last_step,
                 "sim_time_s": self._plant.time_ns / 1e9,
                 "retransmissions": self.retransmissions,
+                **lifecycle,
             }
         fault = "" if safety.fault == "none" else f": fault {safety.fault}"
         return diagnostics.summary_of(safety.level, safety.state + fault, values)
@@ -164,7 +201,7 @@ class ArmSimNode(Node):
         """With ``start_when_matched``: start once the four nodes' lockstep endpoints have
         been seen and every reporter's endpoints (the four nodes', a recorder's started
         before) have matched (``matching``), for a settling period."""
-        if self._reports is None or self._step >= 0:
+        if self._reports is None or self._step >= 0 or not self.active:
             return
         missing = topics.missing_matches(self, self._gate) or self._reports.missing(
             settings.NODE_NAMES, self._gate
@@ -179,8 +216,11 @@ class ArmSimNode(Node):
             self._begin()
 
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response):
-        response.success = self._step < 0
-        response.message = "started" if response.success else f"already at step {self._step}"
+        response.success = self.active and self._step < 0
+        if not self.active:
+            response.message = f"refused: arm_sim is {self.lifecycle_state}; activate it first"
+        else:
+            response.message = "started" if response.success else f"already at step {self._step}"
         if response.success:
             self._begin()
         return response
@@ -196,7 +236,7 @@ class ArmSimNode(Node):
         self.get_logger().info(f"run starts: {self._last_step} servo steps")
         self._watchdog.restart(time.monotonic(), self._start_timeout_s)
         self._advance(self._plant.initial_result())
-        self._wall_timer = self.create_timer(RETRANSMIT_CHECK_S, self._on_wall_timer)
+        self.own(self.create_timer(RETRANSMIT_CHECK_S, self._on_wall_timer))
         if self._deadline is not None:
             self._safety.deadline = self._deadline.counters
             self._period_s = self._timing.servo_period_ns / 1e9
@@ -239,22 +279,28 @@ class ArmSimNode(Node):
     def request_stop(self, reason: str) -> None:
         """Stop on request (a signal): brake first if a run is under way, then exit."""
         with self._lock:
-            if self._safety.state == "running":
+            if self._plant is not None and self._safety.state == "running":
                 self.get_logger().warn(f"{reason}: braking before exit")
                 self._start_brake(self.exit_code)
-            elif self._safety.state != "braking":
+            elif self._plant is None or self._safety.state != "braking":
                 self.get_logger().info(f"{reason}: exiting")
                 self.done = True
 
-    def _start_brake(self, exit_code: int) -> None:
+    def _start_brake(self, exit_code: int | None) -> None:
+        """Brake to a stop, then exit with ``exit_code``: a few steps per executor callback.
+        ``exit_code`` None (deactivate): brake at once, then stay, the run over."""
         self._safety.state = "braking"
         self._brake_exit_code = exit_code
         self._report_safety()
-        self.create_timer(BRAKE_TICK_S, self._brake_tick)
+        if exit_code is not None:
+            self.own(self.create_timer(BRAKE_TICK_S, self._brake_tick))
+            return
+        while self._safety.state == "braking":
+            self._brake_tick()
 
     def _brake_tick(self) -> None:
         """Free-run the plant with the brake torque, a few steps per callback."""
-        if self.done:
+        if self._safety.state != "braking":
             return
         for _ in range(BRAKE_STEPS_PER_TICK):
             qd = self._recent[-1].qd_radps
@@ -268,14 +314,17 @@ class ArmSimNode(Node):
 
     def _finish_brake(self, qd: np.ndarray) -> None:
         still = "still" if actuator_safety.is_still(qd) else "NOT still"
+        code = self._brake_exit_code
+        after = "the run is over (inactive)" if code is None else f"exit code {code}"
         self.get_logger().warn(
             f"braked for {self._brake_steps} servo steps: joints {still} "
-            f"(|qd| = {np.abs(qd).round(4).tolist()} rad/s); exit code {self._brake_exit_code}"
+            f"(|qd| = {np.abs(qd).round(4).tolist()} rad/s); {after}"
         )
         self._safety.state = "stopped"
         self._report_safety()
-        self.exit_code = self._brake_exit_code
-        self.done = True
+        if code is not None:
+            self.exit_code = code
+            self.done = True
 
     def _retransmit_if_stalled(self) -> None:
         """Publish the last two steps again when their command is overdue.
@@ -325,6 +374,9 @@ class ArmSimNode(Node):
         self._advance(self._plant.step(self._plant.safe_torque() if applied is None else applied))
 
     def _on_command(self, message: JointState) -> None:
+        if not self.active:
+            self.ignored_commands += 1  # inactive: no torque reaches the plant
+            return
         if self._safety.state != "running":
             return  # not started, braking or over
         if self._deadline is not None:

@@ -14,18 +14,20 @@ output keeps the old bias; it follows ``/phase_supervisor/phase`` to refuse in c
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from surface_following.graph import contract, conversions, diagnostics, topics
 from surface_following.graph.lockstep import RecentAnswers, StampStore
+from surface_following.nodes.managed import ManagedNode
 from surface_following.nodes.node_main import run_node
 from surface_following.params import cores, settings
-from surface_following.params.parameters import declare_parameters, node_options
 from surface_following_core.ft_pipeline import FtPipeline
 from surface_following_core.kinematics import sensor_rotation
 from surface_following_core.phase import Phase
@@ -34,36 +36,68 @@ from surface_following_core.phase import Phase
 TARE_SERVICE = "~/tare"
 
 
-class FtSensorNode(Node):
-    """Runs every raw sample through the core's F/T pipeline, in stamp order."""
+class FtSensorNode(ManagedNode):
+    """Runs every raw sample through the core's F/T pipeline, in stamp order.
+
+    A managed node (:mod:`surface_following.nodes.managed`): configure builds the pipeline
+    and the endpoints, activate starts processing; while not active every input is counted
+    and dropped, and nothing is published.
+    """
 
     def __init__(self) -> None:
-        super().__init__("ft_sensor", **node_options("ft_sensor"))
-        values = declare_parameters(self, settings.SHARED + settings.FT_SENSOR)
-        core = cores.build_ft_sensor(values, self.get_name())
-        self._frames = cores.frames(self.get_name(), values)
+        super().__init__("ft_sensor", settings.SHARED + settings.FT_SENSOR)
+        self._pipeline: FtPipeline | None = None  # configured
+        self._samples = 0  # raw samples through the pipeline
+        self.ignored_inputs = 0  # messages that came while the node was not active
+        self._phase: str | None = None  # the supervisor's latest phase; None before a run
+        self.create_service(Trigger, TARE_SERVICE, self._on_tare)
+        period_s = self.values["diagnostics_period_s"]
+        self.diagnostics = diagnostics.Updater(self, contract.FT_SENSOR, self.summary, period_s)
+
+    def configure(self) -> None:
+        """A new pipeline (untared), empty queues, the endpoints."""
+        core = cores.build_ft_sensor(self.values, self.get_name())
+        self._frames = cores.frames(self.get_name(), self.values)
         self._timing = core.timing
         self._pipeline = FtPipeline(core.pipeline_config)
+        self._samples = 0
         self._rotations: StampStore[np.ndarray] = StampStore()
         self._pending: list[tuple[int, np.ndarray]] = []
         self._temperatures: StampStore[float] = StampStore()
         self._answers: RecentAnswers[WrenchStamped] = RecentAnswers(size=256)
         self._last_queued_ns = -1
-        self._publisher = topics.create_publisher(self, topics.FT_WRENCH)
-        self._servo_publisher = topics.create_publisher(self, topics.FT_WRENCH_SERVO)
-        topics.create_subscription(self, topics.JOINT_STATES, self._on_joints)
-        topics.create_subscription(self, topics.FT_RAW, self._on_raw)
-        topics.create_subscription(self, topics.FT_TEMPERATURE, self._on_temperature)
-        self._phase: str | None = None  # the supervisor's latest phase; None before a run
-        topics.create_subscription(self, topics.PHASE, self._on_phase)
-        self.create_service(Trigger, TARE_SERVICE, self._on_tare)
-        self._samples = 0  # raw samples through the pipeline
-        period_s = values["diagnostics_period_s"]
-        self.diagnostics = diagnostics.Updater(self, contract.FT_SENSOR, self.summary, period_s)
+        self.answered_ns = -1  # the stamp of the newest sample answered [ns]
+        self._publisher = self.publisher(topics.FT_WRENCH)
+        self._servo_publisher = self.publisher(topics.FT_WRENCH_SERVO)
+        for name, callback in (
+            (topics.JOINT_STATES, self._on_joints),
+            (topics.FT_RAW, self._on_raw),
+            (topics.FT_TEMPERATURE, self._on_temperature),
+            (topics.PHASE, self._on_phase),
+        ):
+            self.own(topics.create_subscription(self, name, self._when_active(callback)))
+
+    def release(self) -> None:
+        self._pipeline = None
+
+    def _when_active(self, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+        """``callback``, run only while the node is active (else the input is counted)."""
+
+        def guarded(message: Any) -> None:
+            if self.active:
+                callback(message)
+            else:
+                self.ignored_inputs += 1
+
+        return guarded
 
     def summary(self) -> diagnostics.Summary:
         """``/diagnostics``: the tare's state and the samples processed; WARN untared."""
-        pipeline, needed = self._pipeline, self._pipeline.config.tare_samples
+        lifecycle = {"lifecycle": self.lifecycle_state, "ignored_inputs": self.ignored_inputs}
+        pipeline = self._pipeline
+        if pipeline is None:  # unconfigured
+            return diagnostics.summary_of("OK", self.lifecycle_state, lifecycle)
+        needed = pipeline.config.tare_samples
         values = {
             "tared": pipeline.tared,
             "retaring": pipeline.retaring,
@@ -71,6 +105,7 @@ class FtSensorNode(Node):
             "samples_processed": self._samples,
             "samples_pending": len(self._pending),
             "tare_service": self.resolve_service_name(TARE_SERVICE),
+            **lifecycle,
         }
         untared = f"not tared: start tare at {min(self._samples, needed)}/{needed} samples"
         ok = "re-taring" if pipeline.retaring else "tared"
@@ -82,7 +117,11 @@ class FtSensorNode(Node):
             self.get_logger().warning(f"re-tare cancelled in {self._phase}: the old bias stays")
 
     def _on_tare(self, _request: Trigger.Request, response: Trigger.Response):
-        response.success, response.message = request_tare(self._pipeline, self._phase)
+        if self._pipeline is None or not self.active:
+            response.success = False
+            response.message = f"refused: ft_sensor is {self.lifecycle_state}; activate it first"
+        else:
+            response.success, response.message = request_tare(self._pipeline, self._phase)
         self.get_logger().info(f"tare request: {response.message}")
         return response
 
@@ -109,6 +148,7 @@ class FtSensorNode(Node):
 
     def _answer(self, stamp_ns: int, wrench_in_base: np.ndarray) -> None:
         message = conversions.wrench(stamp_ns, wrench_in_base, self._frames.base)
+        self.answered_ns = stamp_ns
         self._answers.put(stamp_ns, message)
         self._publish(stamp_ns, message)
 

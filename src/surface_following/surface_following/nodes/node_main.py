@@ -17,9 +17,10 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos_overriding_options import InvalidQosOverridesError
 
-from surface_following.graph import dds_profile, diagnostics, topics
+from surface_following.graph import dds_profile, diagnostics
 from surface_following.graph.conversions import MessageError
 from surface_following.graph.match_report import MatchReporter
+from surface_following.nodes import managed
 from surface_following.params.parameters import ParameterError
 from surface_following_core.errors import SurfaceFollowingError
 
@@ -40,6 +41,9 @@ ACK_DEADLINE_S = 10.0
 # matched (and silent) until its participant's lease runs out, so the wait then always
 # lasts this long, and a live reader a queue behind (a loaded machine) gets its tail.
 STOP_ACK_DEADLINE_S = 3.0
+# Composed: the other nodes answer the run's last step within this long once arm_sim is done
+# (a node that stopped answering — a fault — is not waited for longer). An upper bound only.
+ANSWER_DEADLINE_S = 2.0
 
 
 class StopRequest:
@@ -90,6 +94,22 @@ def wait_for_acks(node: Node, deadline_s: float = ACK_DEADLINE_S) -> list[str]:
     return late
 
 
+def finish_answering(executor: Executor, nodes: Sequence[Node]) -> None:
+    """Several nodes in one process: serve the others' callbacks until each has answered the
+    run's last step (``answered_ns`` up to the done node's ``final_stamp_ns``), at most
+    :data:`ANSWER_DEADLINE_S`.
+
+    Separate processes go on spinning until bringup stops them; in one process the last
+    step's inputs may still be queued for a node when ``arm_sim`` finishes.
+    """
+    final_ns = max((getattr(node, "final_stamp_ns", -1) for node in nodes), default=-1)
+    deadline = time.monotonic() + ANSWER_DEADLINE_S
+    while any(getattr(node, "answered_ns", final_ns) < final_ns for node in nodes):
+        if time.monotonic() > deadline:
+            return
+        executor.spin_once(timeout_sec=0.01)
+
+
 def any_done(nodes: Sequence[Node]) -> bool:
     """Whether a node finished its run (``arm_sim`` at the end of the scenario)."""
     return any(getattr(node, "done", False) for node in nodes)
@@ -137,11 +157,10 @@ def run_nodes(
         executor = make_executor()
         for make_node in makers:
             nodes.append(make_node())
-            if unused := topics.unused_qos_overrides(nodes[-1]):
-                raise ParameterError(
-                    f"node '{nodes[-1].get_name()}': no endpoint takes the QoS override(s) "
-                    f"{unused}; overridable: {sorted(topics.overridable_endpoints(nodes[-1]))}"
-                )
+            if isinstance(nodes[-1], managed.ManagedNode):  # checks its QoS overrides itself
+                managed.autostart(nodes[-1])
+            else:
+                managed.check_qos_overrides(nodes[-1])
     except (ParameterError, SurfaceFollowingError, InvalidQosOverridesError) as error:
         print(f"error: {error}", file=sys.stderr)
         for node in nodes:
@@ -158,6 +177,8 @@ def run_nodes(
             executor.add_node(node)
         while rclpy.ok() and not stop.requested and not any_done(nodes):
             executor.spin_once(timeout_sec=0.1)
+        if any_done(nodes):
+            finish_answering(executor, nodes)
         for node in nodes if rclpy.ok() else ():  # the final state, acknowledged below
             diagnostics.publish_final(node)
         if stop.requested and not any_done(nodes):

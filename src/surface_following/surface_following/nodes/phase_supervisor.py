@@ -70,6 +70,11 @@ class PhaseSupervisorNode(Node):
             self, contract.PHASE_SUPERVISOR, self.summary, period_s
         )
 
+    @property
+    def answered_ns(self) -> int:
+        """The stamp of the newest step answered [ns]; -1 before the first."""
+        return self._last_ns
+
     def summary(self) -> diagnostics.Summary:
         """``/diagnostics``: the phase, segment, impacts and force-limit events; ERROR in
         SAFE_STOP, WARN after a step over the sustained force limit or an unplanned contact."""

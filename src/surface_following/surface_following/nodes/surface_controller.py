@@ -110,6 +110,11 @@ class SurfaceControllerNode(Node):
             ],
         )
 
+    @property
+    def answered_ns(self) -> int:
+        """The stamp of the newest step answered [ns]; -1 before the first."""
+        return self._next_ns - self._timing.servo_period_ns
+
     def _on_joints(self, message: JointState) -> None:
         sample = conversions.joint_sample(message)
         if sample.stamp_ns < self._next_ns:  # arm_sim repeated a step: repeat its command

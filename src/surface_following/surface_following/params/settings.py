@@ -203,7 +203,19 @@ def trajectory_config(values: Mapping[str, Any]) -> TrajectoryConfig:
     return from_values(TrajectoryConfig, values)
 
 
+# The managed (lifecycle) nodes' own parameter (nodes/managed.py): arm_sim and ft_sensor.
+AUTOSTART = "autostart"
+MANAGED = (
+    S(
+        AUTOSTART,
+        True,
+        "Configure and activate this managed node at start (false: wait for the lifecycle "
+        "transitions, as bringup drives them).",
+    ),
+)
+
 FT_SENSOR = (
+    *MANAGED,
     S("cutoff_hz", 200.0, "Cut-off of the second-order Butterworth low-pass [Hz].", 1.0, 5000.0),
     S("tare_samples", 300, "F/T samples averaged for the tare at start.", 1, 100000),
     S("tool_mass_kg", 0.8, "Tool mass below the sensor, for the weight offset [kg].", 0.0, 20.0),
@@ -375,6 +387,7 @@ def control_gains(node_name: str, values: Mapping[str, Any]) -> ControlGains:
 
 
 ARM_SIM = (
+    *MANAGED,
     S(
         "zeta_mm",
         0.0,
@@ -508,4 +521,6 @@ NODE_TABLES = {
     "surface_controller": SURFACE_CONTROLLER,
 }
 NODE_NAMES = tuple(NODE_TABLES)
+# The managed (lifecycle) nodes: those that declare MANAGED.
+MANAGED_NODES = tuple(name for name, table in NODE_TABLES.items() if MANAGED[0] in table)
 ALL_TABLES = (SHARED, *NODE_TABLES.values())

@@ -2,13 +2,15 @@
 
 The launch replacement (``ros2 launch`` is not available here). It starts ``arm_sim``,
 ``ft_sensor``, ``phase_supervisor`` and ``surface_controller`` through their executables
-with the parameter file, waits until every expected publisher/subscriber pair has matched,
-calls ``/arm_sim/start``, waits for ``arm_sim`` to finish the scenario, then stops the
-others (SIGINT, escalating to SIGTERM and SIGKILL after a timeout). If a node exits early
-it stops the rest and exits non-zero, naming the node and showing its last log lines; a
-node that reported a runtime fault (exit code 3: it braked and kept answering) fails the
-run the same way once the scenario is over. The supervisor's last phase decision (e.g. a
-SAFE_STOP and the limit that tripped) is printed at the end.
+with the parameter file, configures the managed nodes (``arm_sim``, ``ft_sensor``: started
+with ``autostart:=false``), waits until every expected publisher/subscriber pair has
+matched, activates the managed nodes, calls ``/arm_sim/start``, waits for ``arm_sim`` to
+finish the scenario, then stops the others (SIGINT, escalating to SIGTERM and SIGKILL
+after a timeout). If a node exits early it stops the rest and exits non-zero, naming the
+node and showing its last log lines; a node that reported a runtime fault (exit code 3: it
+braked and kept answering) fails the run the same way once the scenario is over. The
+supervisor's last phase decision (e.g. a SAFE_STOP and the limit that tripped) is printed
+at the end.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from surface_following.graph import conversions, dds_profile, topics
+from surface_following.graph.lifecycle import GOALS, LifecycleClient, LifecycleError
 from surface_following.graph.match_report import MatchReporter, MatchReports
 from surface_following.nodes.node_main import EXIT_RUNTIME_FAULT
 from surface_following.params import settings
@@ -50,6 +53,9 @@ PACKAGE = "surface_following"
 NODES = settings.NODE_NAMES
 
 EXPECTED_MATCHES = topics.LOCKSTEP_MATCHES
+# bringup drives the managed nodes' lifecycle and calls /arm_sim/start itself
+MANAGED_ARGS = {name: ["-p", f"{settings.AUTOSTART}:=false"] for name in settings.MANAGED_NODES}
+MANAGED_ARGS["arm_sim"] += ["-p", "start_when_matched:=false"]
 PROGRESS = qos_profile_sensor_data  # best effort, depth 5: progress needs only the latest
 PHASE_NAMES = {phase.value for phase in Phase}
 
@@ -203,6 +209,22 @@ class GraphRun:
         return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
 
 
+def transition(managed: Sequence[LifecycleClient], label: str, timeout_s: float) -> None:
+    """Take every managed node through transition ``label``, in order.
+
+    Raises:
+        BringupError: a node did not reach the state, or did not answer.
+    """
+    for client in managed:
+        try:
+            client.wait_for_services(timeout_s)
+            reached = client.change(label, timeout_s)
+        except LifecycleError as error:
+            raise BringupError(str(error)) from error
+        if reached != GOALS[label]:
+            raise BringupError(f"{client.target}: {label} left it {reached} (see its log)")
+
+
 def run_graph(
     param_files: Sequence[Path],
     log_dir: Path,
@@ -233,7 +255,10 @@ def run_graph(
     maps any more are removed; their names are added to ``shm_seen`` (the caller removes a
     watched process's after stopping it, with ``procstats.remove_unmapped``).
     """
-    extra = {"arm_sim": ["-p", "start_when_matched:=false"], **(extra_args or {})}
+    extra = {
+        name: [*MANAGED_ARGS.get(name, []), *args] for name, args in (extra_args or {}).items()
+    }
+    extra = {**MANAGED_ARGS, **extra}
     dds_profile.apply_default()  # before the children start: they inherit it
     children = start_nodes(param_files, log_dir, extra, composed, prefixes, naming)
     everyone = [*children, *watched]
@@ -254,10 +279,19 @@ def run_graph(
     node.create_subscription(Clock, topics.CLOCK, on_clock, PROGRESS)
     # bringup's own readers (the /clock progress) count like any reporter's
     reports = MatchReports(node, own=MatchReporter(node))
+
+    def spin_watching(seconds: float) -> None:
+        """bringup's callbacks for ``seconds``; a dead child fails the run at once."""
+        if (dead := first_dead(everyone)) is not None:
+            raise failure(dead)
+        rclpy.spin_once(node, timeout_sec=seconds)
+
+    managed = [LifecycleClient(node, name, spin_watching) for name in settings.MANAGED_NODES]
     required = [*(NODES if composed else ()), *(c.name for c in everyone), *reporters]
     if composed:
         required.remove("container")
     try:
+        transition(managed, "configure", match_timeout_s)
         deadline = time.monotonic() + match_timeout_s
         while missing := (
             topics.missing_matches(node, expected) or reports.missing(required, expected)
@@ -269,6 +303,7 @@ def run_graph(
             for history in histories:
                 history.shm |= mapped_shm(history.pid)
             rclpy.spin_once(node, timeout_sec=0.05)
+        transition(managed, "activate", match_timeout_s)
         client = node.create_client(Trigger, start_service)
         if not client.wait_for_service(timeout_sec=match_timeout_s):
             raise BringupError(f"service {start_service} did not appear")

@@ -17,6 +17,7 @@ import rclpy
 from rclpy.node import Node
 
 from surface_following.graph import contract, topics
+from surface_following.nodes import managed
 from surface_following.nodes.arm_sim import ArmSimNode
 from surface_following.nodes.ft_sensor import FtSensorNode
 from surface_following.nodes.phase_supervisor import PhaseSupervisorNode
@@ -145,6 +146,8 @@ def nodes() -> Iterator[dict[str, Node]]:
     try:
         for name, node_class in NODE_CLASSES.items():
             made[name] = node_class()
+            if isinstance(made[name], managed.ManagedNode):
+                managed.autostart(made[name])  # configured as at its start: the endpoints
         yield made
     finally:
         for node in made.values():

@@ -22,6 +22,7 @@ from rclpy.qos import QoSReliabilityPolicy
 from rclpy.qos_overriding_options import InvalidQosOverridesError
 
 from surface_following.graph import qos, topics
+from surface_following.nodes import managed
 from surface_following.nodes.ft_sensor import FtSensorNode
 from surface_following.params import preflight
 from surface_following.params.parameters import ParameterError
@@ -94,10 +95,17 @@ def test_an_override_is_refused_only_where_the_pacing_cannot_run_with_it(
 # ------------------------------------------------------------------ a real node
 
 
+def configured(node: FtSensorNode) -> FtSensorNode:
+    """``node`` configured and activated as at its start (its endpoints exist from
+    configure on; a refused override is raised as ``run_nodes`` raises it)."""
+    managed.autostart(node)
+    return node
+
+
 def test_a_best_effort_raw_subscription_is_taken_free_running(tmp_path: Path) -> None:
     policies = {"reliability": "best_effort", "depth": 50}
     with ros_context(overrides_file(tmp_path, "wall", policies)):
-        node = FtSensorNode()
+        node = configured(FtSensorNode())
         try:
             profile = raw_subscription(node).qos_profile
             assert profile.reliability == QoSReliabilityPolicy.BEST_EFFORT
@@ -113,7 +121,7 @@ def test_an_override_leaves_the_contracts_profiles_as_they_are(tmp_path: Path) -
     best-effort override to every endpoint created after it (a composed process)."""
     policies = {"reliability": "best_effort", "depth": 50}
     with ros_context(overrides_file(tmp_path, "wall", policies)):
-        node = FtSensorNode()
+        node = configured(FtSensorNode())
         node.destroy_node()
     for topic in (topics.FT_RAW, topics.JOINT_STATES, topics.FT_WRENCH):
         assert topics.profile(topic).reliability == QoSReliabilityPolicy.RELIABLE, topic
@@ -124,20 +132,25 @@ def test_a_best_effort_raw_subscription_is_refused_in_lockstep(tmp_path: Path) -
     path = overrides_file(tmp_path, "lockstep", {"reliability": "best_effort"})
     refused = pytest.raises(InvalidQosOverridesError, match="the lockstep needs every message")
     with ros_context(path), refused:
-        FtSensorNode()
+        configured(FtSensorNode())
 
 
-def test_an_override_for_a_topic_without_overrides_is_reported_unused(tmp_path: Path) -> None:
+def test_an_override_for_a_topic_without_overrides_fails_the_configure(tmp_path: Path) -> None:
     path = overrides_file(tmp_path, "wall", {"depth": 20}, topic=topics.FT_TEMPERATURE)
     with ros_context(path):
         node = FtSensorNode()
         try:
-            unused = topics.unused_qos_overrides(node)
-            assert unused == ["qos_overrides./ft_sensor/temperature.subscription.depth"]
-            assert topics.overridable_endpoints(node) == [
-                ("subscription", topics.JOINT_STATES),
-                ("subscription", topics.FT_RAW),
-            ]
+            with pytest.raises(ParameterError) as refused:
+                managed.autostart(node)
+            message = str(refused.value)
+            assert "qos_overrides./ft_sensor/temperature.subscription.depth" in message
+            overridable = sorted(
+                [("subscription", topics.JOINT_STATES), ("subscription", topics.FT_RAW)]
+            )
+            assert f"overridable: {overridable}" in message
+            assert node.lifecycle_state == "unconfigured"
+            subscribed = {s.topic_name for s in node.subscriptions}  # /clock: use_sim_time
+            assert subscribed == {topics.CLOCK}  # the configure's endpoints are released
         finally:
             node.destroy_node()
 

@@ -17,6 +17,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from surface_following.graph import conversions, diagnostics
+from surface_following.nodes import managed
 from surface_following.nodes.arm_sim import ArmSimNode
 from surface_following.nodes.ft_sensor import FtSensorNode
 from surface_following.nodes.phase_supervisor import PhaseSupervisorNode
@@ -30,8 +31,9 @@ ZEROS = np.zeros(2)
 # The keys each node reports (docs/interfaces.md).
 ARM_SIM_KEYS = {"state", "fault", "rejected_wrong_length", "watchdog_trips", "brake_steps"}
 ARM_SIM_KEYS |= {"step", "last_step", "sim_time_s", "retransmissions"}
+ARM_SIM_KEYS |= {"lifecycle", "ignored_commands"}
 FT_SENSOR_KEYS = {"tared", "retaring", "tare_samples", "samples_processed", "samples_pending"}
-FT_SENSOR_KEYS |= {"tare_service"}
+FT_SENSOR_KEYS |= {"tare_service", "lifecycle", "ignored_inputs"}
 SUPERVISOR_KEYS = {"phase", "reason", "segment", "steps_answered", "sim_time_s", "impacts"}
 SUPERVISOR_KEYS |= {"force_limit_events", "unplanned_contacts", "wall_shift_m"}
 CONTROLLER_KEYS = {"mode", "phase", "steps_answered", "sim_time_s", "saturated_steps", "fault"}
@@ -53,6 +55,7 @@ def values(summary: diagnostics.Summary) -> dict[str, str]:
 def test_arm_sim_waits_ok_warns_after_a_rejection_and_errs_on_the_watchdog(made) -> None:
     node = ArmSimNode()
     made.append(node)
+    managed.autostart(node)  # as at its start (config/paper.yaml: autostart)
     waiting = node.summary()
     assert set(values(waiting)) >= ARM_SIM_KEYS
     assert (waiting.level, waiting.message, values(waiting)["step"]) == ("OK", "waiting", "0")
@@ -81,6 +84,7 @@ def _short_command():
 def test_ft_sensor_warns_until_the_start_tare_has_its_samples(made) -> None:
     node = FtSensorNode()
     made.append(node)
+    managed.autostart(node)
     before = node.summary()
     assert set(values(before)) == FT_SENSOR_KEYS
     assert before.level == "WARN"
