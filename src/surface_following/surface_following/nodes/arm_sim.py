@@ -29,6 +29,9 @@ Safety (the drives' side; :mod:`surface_following.sim.actuator_safety`, docs/saf
 * Stop: the first SIGINT or SIGTERM during a run brakes the same way, then the node exits
   with code 0; a second signal ends it at once. (rclpy's own handlers are replaced in
   ``main``: rclpy shuts the context down on SIGINT, after which nothing can be published.)
+* Lifecycle (a managed node, :mod:`surface_following.nodes.managed`): no command reaches the
+  plant unless the node is active; deactivate brakes a run under way the same way and ends
+  it (the node stays, inactive).
 * ``/arm_sim/safety`` (DiagnosticArray, transient local) reports the state, the fault and
   the counters, only when they change (rejections, state and fault at once, other counters
   at most every 100 servo steps), never every step.
