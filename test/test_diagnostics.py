@@ -23,11 +23,11 @@ OVERRIDES = [*SHORT_RUN, "mode:=direct", "zeta_mm:=5.0"]
 EXPECTED = {
     "arm_sim: drives": (
         "sim_arm",
-        {"state", "fault", "watchdog_trips", "brake_steps", "step", "sim_time_s"},
+        {"state", "fault", "watchdog_trips", "brake_steps", "step", "sim_time_s", "lifecycle"},
     ),
     "ft_sensor: F/T pipeline": (
         "sim_ft_sensor",
-        {"tared", "retaring", "samples_processed", "tare_service"},
+        {"tared", "retaring", "samples_processed", "tare_service", "lifecycle"},
     ),
     "phase_supervisor: phase": (
         "none",
@@ -37,6 +37,11 @@ EXPECTED = {
         "sim_arm",
         {"mode", "phase", "steps_answered", "saturated_steps", "fault"},
     ),
+}
+# A managed node's status while unconfigured (no core yet): its lifecycle keys only.
+UNCONFIGURED_KEYS = {
+    "arm_sim: drives": {"lifecycle", "ignored_commands"},
+    "ft_sensor: F/T pipeline": {"lifecycle", "ignored_inputs"},
 }
 
 
@@ -75,11 +80,17 @@ def test_every_node_sends_one_status_per_message_named_node_colon_task(capture) 
 
 
 def test_each_status_has_its_hardware_id_and_keys(capture) -> None:
+    """A managed node's status before its configure (bringup configures it once the probe
+    listens) holds only its lifecycle state; every other status holds all its keys."""
     for message in capture.messages(topics.DIAGNOSTICS):
         (status,) = message.status
         hardware_id, keys = EXPECTED[status.name]
         assert status.hardware_id == hardware_id, status.name
-        assert keys <= set(values(status)), status.name
+        if values(status).get("lifecycle") == "unconfigured":
+            assert status.message == "unconfigured", status.name
+            assert set(values(status)) == UNCONFIGURED_KEYS[status.name]
+        else:
+            assert keys <= set(values(status)), status.name
         assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
 
 

@@ -37,7 +37,7 @@ GUARD_S = 60.0  # failure guard of every wait
 OVERRIDES = {
     "arm_sim": [
         "start_when_matched:=false",
-        "command_timeout_s:=20.0",
+        "command_timeout_s:=300.0",  # no watchdog trip while the walk waits between runs
         "retransmit_after_s:=5.0",
         "cycles:=1",
     ],
@@ -113,10 +113,15 @@ class Walk:
     logs: dict[str, str] = field(default_factory=dict)
 
 
+class ProcessExitedError(Exception):
+    """The managed node's process ended while the probe waited for its answer."""
+
+
 class Driver:
     """The probe node, its executor and the managed nodes' lifecycle clients."""
 
-    def __init__(self) -> None:
+    def __init__(self, processes: dict[str, subprocess.Popen]) -> None:
+        self.processes = processes
         self.context = rclpy.Context()
         rclpy.init(context=self.context, args=[])
         self.node = rclpy.create_node(
@@ -138,8 +143,17 @@ class Driver:
             node.create_subscription(graph[name][0], name, callback, graph[name][1])
         self.start = node.create_client(Trigger, topics.START_SERVICE)
         self.tare = node.create_client(Trigger, "/ft_sensor/tare")
-        spin = lambda seconds: self.executor.spin_once(timeout_sec=seconds)  # noqa: E731
-        self.lifecycle = {name: LifecycleClient(node, name, spin) for name in OVERRIDES}
+        self.lifecycle = {
+            name: LifecycleClient(node, name, self._spin(name)) for name in OVERRIDES
+        }
+
+    def _spin(self, name: str) -> Callable[[float], None]:
+        def spin(seconds: float) -> None:
+            if self.processes[name].poll() is not None:
+                raise ProcessExitedError(name)
+            self.executor.spin_once(timeout_sec=seconds)
+
+        return spin
 
     def until(self, condition: Callable[[], bool], what: str) -> None:
         deadline = time.monotonic() + GUARD_S
@@ -153,7 +167,14 @@ class Driver:
         return future.result()
 
     def change(self, walk: Walk, name: str, transition: str) -> None:
-        walk.states.setdefault(name, []).append(self.lifecycle[name].change(transition, GUARD_S))
+        try:
+            reached = self.lifecycle[name].change(transition, GUARD_S)
+        except ProcessExitedError:
+            if transition != "shutdown":
+                raise
+            # its reply lost, the node is gone: a shut-down node's process exits 0
+            reached = "finalized" if self.processes[name].wait(GUARD_S) == 0 else "exited"
+        walk.states.setdefault(name, []).append(reached)
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -269,15 +290,17 @@ def walk_the_lifecycle(driver: Driver, walk: Walk) -> None:
 @pytest.fixture(scope="module")
 def walk(tmp_path_factory) -> Walk:
     log_dir = tmp_path_factory.mktemp("lifecycle")
-    driver = Driver()
     walk = Walk()
-    processes = {name: start_node(name, log_dir / f"{name}.log") for name in OVERRIDES}
+    driver = Driver({})
     try:
+        for name in OVERRIDES:
+            driver.processes[name] = start_node(name, log_dir / f"{name}.log")
+        processes = driver.processes
         walk_the_lifecycle(driver, walk)
         for name, process in processes.items():
             walk.returncodes[name] = process.wait(timeout=GUARD_S)
     finally:
-        for process in processes.values():
+        for process in driver.processes.values():
             if process.poll() is None:
                 process.kill()
                 process.wait(timeout=10.0)

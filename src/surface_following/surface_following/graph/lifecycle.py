@@ -71,8 +71,9 @@ class LifecycleClient:
             LifecycleError: when no answer came in ``timeout_s`` [s].
         """
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            answer = self._answer(self._get, GetState.Request(), deadline)
+        while time.monotonic() < deadline:  # a reply lost as well: ask again
+            reply_by = min(deadline, time.monotonic() + REPLY_WAIT_S)
+            answer = self._answer(self._get, GetState.Request(), reply_by)
             if answer is not None and answer.current_state.label in PRIMARY_STATES:
                 return answer.current_state.label
         raise LifecycleError(f"{self.target}: get_state unanswered for {timeout_s} s")

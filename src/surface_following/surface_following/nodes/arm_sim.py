@@ -79,6 +79,7 @@ REJECT_LOG_PERIOD_S = 1.0  # at most one log line per rejection reason and secon
 SAFETY_REPORT_EVERY_STEPS = 100  # counters other than rejections: at most every 100 steps
 BRAKE_STEPS_PER_TICK = 20  # brake free-run: servo steps per executor callback
 BRAKE_TICK_S = 0.001
+TICK_JOIN_TIMEOUT_S = 1.0  # deactivate: the tick thread sees the stop within one period
 EXIT_COMMAND_TIMEOUT = 3
 _LEVELS = {
     "OK": DiagnosticStatus.OK,
@@ -134,6 +135,7 @@ class ArmSimNode(ManagedNode):
         self.latencies_s: list[float] = []  # wall: command arrival − its state's publication
         self._brake_steps = 0
         self._brake_exit_code: int | None = None
+        self._ticks: threading.Thread | None = None  # free-running: the servo tick thread
         self._safety = SafetyCounters()
         self._report = SafetyReport(SAFETY_REPORT_EVERY_STEPS)
         self._reject_log = LogThrottle(REJECT_LOG_PERIOD_S)
@@ -167,11 +169,17 @@ class ArmSimNode(ManagedNode):
             self._plant = None
 
     def deactivate(self) -> None:
-        """Brake a run under way until the joints are still (published), then stop it."""
+        """Brake a run under way until the joints are still (published), then stop it; a
+        brake already under way (a signal, the watchdog) is finished here, its exit code
+        kept. The free-running tick thread has ended when this returns."""
         with self._lock:
             if self._safety.state == "running":
                 self.get_logger().warn("deactivate: braking the run to a stop")
                 self._start_brake(None)
+            while self._safety.state == "braking":
+                self._brake_tick()
+        if self._ticks is not None:
+            self._ticks.join(TICK_JOIN_TIMEOUT_S)
 
     @property
     def final_stamp_ns(self) -> int:
@@ -245,7 +253,8 @@ class ArmSimNode(ManagedNode):
             self._period_s = self._timing.servo_period_ns / 1e9
             # the executor's callbacks hold the GIL at most this long before the ticks run
             sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-            threading.Thread(target=self._tick_loop, name="servo ticks", daemon=True).start()
+            self._ticks = threading.Thread(target=self._tick_loop, name="servo ticks", daemon=True)
+            self._ticks.start()
 
     def _advance(self, result: StepResult) -> None:
         self._recent = [*self._recent[-1:], result]
@@ -327,6 +336,7 @@ class ArmSimNode(ManagedNode):
         self._report_safety()
         if code is not None:
             self.exit_code = code
+        if code is not None or self.stop_requested:  # a signal during a deactivate's brake
             self.done = True
 
     def _retransmit_if_stalled(self) -> None:

@@ -73,9 +73,12 @@ class FtSensorNode(ManagedNode):
             (topics.JOINT_STATES, self._on_joints),
             (topics.FT_RAW, self._on_raw),
             (topics.FT_TEMPERATURE, self._on_temperature),
-            (topics.PHASE, self._on_phase),
         ):
             self.own(topics.create_subscription(self, name, self._when_active(callback)))
+        # the phase is followed in every state: it is published only when it changes, and
+        # the tare's rule needs the current one after an activation
+        self._phase = None
+        self.own(topics.create_subscription(self, topics.PHASE, self._on_phase))
 
     def release(self) -> None:
         self._pipeline = None

@@ -21,6 +21,8 @@ with code 2, as a bad parameter always does.
 
 from __future__ import annotations
 
+import traceback
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, LifecycleState
@@ -53,15 +55,15 @@ class ManagedNode(LifecycleNode):
     Endpoints made in :meth:`configure` go through :meth:`own`, so that cleanup (and a
     configure that failed half-way) releases them all. ``lifecycle_state`` is the current
     primary state's label; ``values`` the checked parameters, declared at construction;
-    ``done`` is set by shutdown (the process then exits).
+    ``finalized`` is set by shutdown (a process ends when all its nodes are).
     """
 
     def __init__(self, name: str, specs: tuple[ParameterSpec, ...]) -> None:
         super().__init__(name, **node_options(name))
         self.values: dict[str, Any] = declare_parameters(self, specs)
         self.lifecycle_state = "unconfigured"
-        self.configure_error: Exception | None = None
-        self.done = False  # set by shutdown: the process exits (node_main.run_nodes)
+        self.transition_error: Exception | None = None
+        self.finalized = False  # set by shutdown: its process exits once all are
         self._owned: list[Publisher | Subscription | Timer | Service] = []
 
     # -- for subclasses -------------------------------------------------------------------
@@ -88,35 +90,65 @@ class ManagedNode(LifecycleNode):
         return self.lifecycle_state == "active"
 
     # -- the transitions ------------------------------------------------------------------
+    # rclpy turns an exception escaping a transition callback into ERROR without a word;
+    # each callback here logs it with its traceback first (and keeps it for autostart).
     def on_configure(self, state: LifecycleState) -> Result:
-        try:
-            self.configure()
-            check_qos_overrides(self)
-        except CONFIGURE_ERRORS as error:
-            self.configure_error = error
-            self.get_logger().error(f"configure failed: {error}")
-            self._release_all()
-            return Result.FAILURE
-        self.configure_error = None
-        return self._entered("inactive", super().on_configure(state))
+        def configure() -> Result:
+            try:
+                self.configure()
+                check_qos_overrides(self)
+            except CONFIGURE_ERRORS as error:
+                self.transition_error = error
+                self.get_logger().error(f"configure failed: {error}")
+                self._release_all()
+                return Result.FAILURE
+            return self._entered("inactive", super(ManagedNode, self).on_configure(state))
+
+        return self._logged("configure", configure)
 
     def on_activate(self, state: LifecycleState) -> Result:
-        return self._entered("active", super().on_activate(state))
+        return self._logged(
+            "activate",
+            lambda: self._entered("active", super(ManagedNode, self).on_activate(state)),
+        )
 
     def on_deactivate(self, state: LifecycleState) -> Result:
-        self.deactivate()
-        return self._entered("inactive", super().on_deactivate(state))
+        def deactivate() -> Result:
+            self.deactivate()
+            return self._entered("inactive", super(ManagedNode, self).on_deactivate(state))
+
+        return self._logged("deactivate", deactivate)
 
     def on_cleanup(self, state: LifecycleState) -> Result:
-        self._release_all()
-        return self._entered("unconfigured", super().on_cleanup(state))
+        def cleanup() -> Result:
+            self._release_all()
+            return self._entered("unconfigured", super(ManagedNode, self).on_cleanup(state))
+
+        return self._logged("cleanup", cleanup)
 
     def on_shutdown(self, state: LifecycleState) -> Result:
-        if self.active:
-            self.deactivate()
+        def shutdown() -> Result:
+            if self.active:
+                self.deactivate()
+            self._release_all()
+            self.finalized = True
+            return self._entered("finalized", super(ManagedNode, self).on_shutdown(state))
+
+        return self._logged("shutdown", shutdown)
+
+    def on_error(self, state: LifecycleState) -> Result:
+        """After a transition raised: release everything; the node is then unconfigured."""
         self._release_all()
-        self.done = True
-        return self._entered("finalized", super().on_shutdown(state))
+        return self._entered("unconfigured", super().on_error(state))
+
+    def _logged(self, name: str, transition: Callable[[], Result]) -> Result:
+        self.transition_error = None
+        try:
+            return transition()
+        except Exception as error:  # noqa: BLE001 - logged, kept, and handled by on_error
+            self.transition_error = error
+            self.get_logger().error(f"{name} raised:\n{traceback.format_exc()}")
+            return Result.ERROR
 
     def _entered(self, label: str, result: Result) -> Result:
         if result == Result.SUCCESS:
@@ -162,10 +194,12 @@ def autostart(node: ManagedNode) -> None:
     if not node.values[settings.AUTOSTART]:
         return
     node.trigger_configure()
-    if node.configure_error is not None:
-        raise node.configure_error
+    if node.transition_error is not None:
+        raise node.transition_error
     if node.lifecycle_state != "inactive":
         raise LifecycleError(f"node '{node.get_name()}': configure did not succeed")
     node.trigger_activate()
+    if node.transition_error is not None:
+        raise node.transition_error
     if not node.active:
         raise LifecycleError(f"node '{node.get_name()}': activate did not succeed")

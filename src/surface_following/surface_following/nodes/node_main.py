@@ -115,6 +115,13 @@ def any_done(nodes: Sequence[Node]) -> bool:
     return any(getattr(node, "done", False) for node in nodes)
 
 
+def finished(nodes: Sequence[Node]) -> bool:
+    """Whether the process is over: a node finished its run, or every node is a managed
+    node that was shut down (one managed node shut down in a composed process leaves the
+    others running)."""
+    return any_done(nodes) or all(getattr(node, "finalized", False) for node in nodes)
+
+
 def run_node(
     make_node: Callable[[], Node],
     args: list[str] | None = None,
@@ -175,16 +182,16 @@ def run_nodes(
             if report_matches:
                 MatchReporter(node)  # its timer keeps it alive as long as the node
             executor.add_node(node)
-        while rclpy.ok() and not stop.requested and not any_done(nodes):
+        while rclpy.ok() and not stop.requested and not finished(nodes):
             executor.spin_once(timeout_sec=0.1)
         if any_done(nodes):
             finish_answering(executor, nodes)
         for node in nodes if rclpy.ok() else ():  # the final state, acknowledged below
             diagnostics.publish_final(node)
-        if stop.requested and not any_done(nodes):
+        if stop.requested and not finished(nodes):
             for node in nodes:
                 wait_for_acks(node, STOP_ACK_DEADLINE_S)
-        elif any_done(nodes):
+        elif finished(nodes):
             for node in nodes:
                 if late := wait_for_acks(node):
                     node.get_logger().warn(f"exiting with unacknowledged messages on {late}")

@@ -209,20 +209,27 @@ class GraphRun:
         return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
 
 
-def transition(managed: Sequence[LifecycleClient], label: str, timeout_s: float) -> None:
-    """Take every managed node through transition ``label``, in order.
+def transition(
+    managed: dict[str, LifecycleClient], label: str, timeout_s: float, children: Sequence[Child]
+) -> None:
+    """Take every managed node (name → client) through transition ``label``, in order.
 
     Raises:
-        BringupError: a node did not reach the state, or did not answer.
+        BringupError: a node did not reach the state (with its process's last log lines:
+            a failed configure logs why), or did not answer.
     """
-    for client in managed:
+    for name, client in managed.items():
         try:
             client.wait_for_services(timeout_s)
             reached = client.change(label, timeout_s)
         except LifecycleError as error:
             raise BringupError(str(error)) from error
         if reached != GOALS[label]:
-            raise BringupError(f"{client.target}: {label} left it {reached} (see its log)")
+            child = next(c for c in children if c.name in (name, "container"))
+            raise BringupError(
+                f"{client.target}: {label} left it {reached}; the last log lines of "
+                f"'{child.name}':\n{child.tail()}"
+            )
 
 
 def run_graph(
@@ -286,12 +293,12 @@ def run_graph(
             raise failure(dead)
         rclpy.spin_once(node, timeout_sec=seconds)
 
-    managed = [LifecycleClient(node, name, spin_watching) for name in settings.MANAGED_NODES]
+    managed = {name: LifecycleClient(node, name, spin_watching) for name in settings.MANAGED_NODES}
     required = [*(NODES if composed else ()), *(c.name for c in everyone), *reporters]
     if composed:
         required.remove("container")
     try:
-        transition(managed, "configure", match_timeout_s)
+        transition(managed, "configure", match_timeout_s, children)
         deadline = time.monotonic() + match_timeout_s
         while missing := (
             topics.missing_matches(node, expected) or reports.missing(required, expected)
@@ -303,7 +310,7 @@ def run_graph(
             for history in histories:
                 history.shm |= mapped_shm(history.pid)
             rclpy.spin_once(node, timeout_sec=0.05)
-        transition(managed, "activate", match_timeout_s)
+        transition(managed, "activate", match_timeout_s, children)
         client = node.create_client(Trigger, start_service)
         if not client.wait_for_service(timeout_sec=match_timeout_s):
             raise BringupError(f"service {start_service} did not appear")

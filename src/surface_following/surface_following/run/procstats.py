@@ -71,12 +71,16 @@ def open_shm(pid: int) -> set[str]:
     DDS's lock files (``<segment>_el``) are opened, never mapped."""
     names = set()
     try:
-        for fd in Path(f"/proc/{pid}/fd").iterdir():
-            target = os.readlink(fd)
-            if target.startswith("/dev/shm/") and not target.endswith(" (deleted)"):
-                names.add(target.removeprefix("/dev/shm/"))
+        fds = list(Path(f"/proc/{pid}/fd").iterdir())
     except (FileNotFoundError, ProcessLookupError, PermissionError):
         return names
+    for fd in fds:
+        try:
+            target = os.readlink(fd)
+        except (FileNotFoundError, ProcessLookupError, PermissionError):
+            continue  # closed meanwhile
+        if target.startswith("/dev/shm/") and not target.endswith(" (deleted)"):
+            names.add(target.removeprefix("/dev/shm/"))
     return names
 
 
