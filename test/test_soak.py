@@ -18,6 +18,7 @@ import pytest
 from surface_following.bags import load_run
 from surface_following.params import presets
 from surface_following.run import bringup, experiment
+from surface_following.run.procstats import shm_in_use
 
 CYCLES = int(os.environ.get("SURFACE_FOLLOWING_SOAK_CYCLES", "30"))
 SHORT = [f"cycles:={CYCLES}", *presets.QUICK_SEGMENTS, "tail_s:=0.2"]
@@ -51,12 +52,6 @@ def mapped_shm(pid: int) -> set[str]:
     }
 
 
-def mapped_by_any_process() -> set[str]:
-    """The /dev/shm files some live process of the machine maps now."""
-    pids = [int(entry.name) for entry in Path("/proc").iterdir() if entry.name.isdigit()]
-    return set().union(*(mapped_shm(pid) for pid in pids))
-
-
 @pytest.fixture(scope="module")
 def soak(tmp_path_factory):
     sweep = tmp_path_factory.mktemp("soak")
@@ -84,10 +79,10 @@ def soak(tmp_path_factory):
         running.clear()
         watcher.join()
     seen = {name for name in seen if name.startswith(("fastrtps_", "sem.fastrtps_"))}
-    # a file another live process maps is not the run's to remove: Fast DDS's port
-    # segments (fastrtps_port7000) are shared by every participant of the host that
-    # listens on that port, e.g. another run on another domain
-    left = {name for name in seen if (SHM / name).exists()} - mapped_by_any_process()
+    # a file another live process maps or holds open is not the run's to remove (bringup
+    # keeps it by the same rule): Fast DDS's port segments (fastrtps_port7000) and their
+    # locks are shared by every participant of the host that listens on that port
+    left = {name for name in seen if (SHM / name).exists()} - shm_in_use()
     return summary, sweep, seen, left
 
 
