@@ -1,11 +1,12 @@
 """A live gain set with the parameter service during a real `experiment` run, and its bag.
 
 The test joins the run's ROS domain (the session's, which `experiment` takes from
-``ROS_DOMAIN_ID``), watches ``/phase_supervisor/status`` and, on the first status of the
-run in FREE motion, sets ``lambda_p_per_s`` on ``/surface_controller`` as ``ros2 param set``
-would. The bag must hold that change on ``/parameter_events`` and still load as a run; the
-controller's log names the old and the new value. Timeouts only guard against a run that
-never gets there.
+``ROS_DOMAIN_ID``) and watches ``/phase_supervisor/status``; the run starts only once that
+reader has matched (``--wait-ready``: without it, a probe that matched late saw its first
+FREE status only as the run ended). On the first status of the run in FREE motion it sets
+``lambda_p_per_s`` on ``/surface_controller`` as ``ros2 param set`` would. The bag must
+hold that change on ``/parameter_events`` and still load as a run; the controller's log
+names the old and the new value. Timeouts only guard against a run that never gets there.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from rclpy.serialization import deserialize_message
 
 from surface_following import bags
 from surface_following.graph import conversions, topics
+from surface_following.graph.match_report import MatchReporter
 from surface_following.params import presets
 from surface_following.run.bringup import executable
 from surface_following_core.phase import Phase
@@ -31,12 +33,14 @@ from surface_following_core.phase import Phase
 EVENT_TIMEOUT_S = 300.0  # failure guards, not triggers
 RUN_TIMEOUT_S = 600.0
 NEW_GAINS = [12.0, 12.0]  # config/paper.yaml: lambda_p_per_s [10, 10]
+PROBE = "live_parameter_test"  # the test's node, reported on /_graph/matches
 STATUS_QOS = QoSProfile(depth=10, reliability=QoSReliabilityPolicy.BEST_EFFORT)  # no pushback
 
 
 def experiment_command(bags_dir: Path) -> list[str]:
     command = [str(executable("experiment")), "--zeta-mm", "0", "--modes", "direct"]
     command += ["--cycles", "1", "--no-report", "--bags", str(bags_dir), "--name", "live"]
+    command += ["--wait-ready", PROBE]
     for override in presets.QUICK_SEGMENTS:
         command += ["-p", override]
     return command
@@ -46,7 +50,7 @@ def set_gain_in_free_motion(experiment: subprocess.Popen) -> tuple[int, bool, st
     """On the run's first FREE status, set the gain: (that status's stamp, result, reason)."""
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
-    node = rclpy.create_node("live_parameter_test", context=context)
+    node = rclpy.create_node(PROBE, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     free: list[int] = []
@@ -58,6 +62,7 @@ def set_gain_in_free_motion(experiment: subprocess.Popen) -> tuple[int, bool, st
     try:
         message_type = topics.message_type(topics.SUPERVISOR_STATUS)
         node.create_subscription(message_type, topics.SUPERVISOR_STATUS, on_status, STATUS_QOS)
+        MatchReporter(node)  # the run waits until this reader has matched the supervisor
         client = AsyncParameterClient(node, "/surface_controller")
         deadline = time.monotonic() + EVENT_TIMEOUT_S
         while not free:

@@ -391,6 +391,17 @@ def parse_prefixes(texts: Sequence[str], composed: bool = False) -> dict[str, li
     return prefixes
 
 
+def add_wait_ready_option(parser: argparse.ArgumentParser) -> None:
+    """``--wait-ready NODE`` (repeatable): ``run_graph``'s ``reporters``."""
+    parser.add_argument(
+        "--wait-ready",
+        action="append",
+        default=[],
+        metavar="NODE",
+        help="also wait for NODE's report that all its endpoints matched (a probe) before start",
+    )
+
+
 def add_naming_options(parser: argparse.ArgumentParser) -> None:
     """``--namespace`` and ``--remap``, shared by bringup and experiment."""
     parser.add_argument(
@@ -481,13 +492,7 @@ def main(args: list[str] | None = None) -> int:
         metavar="TOPIC",
         help="also wait for one more subscriber on TOPIC (a recorder, a probe) before start",
     )
-    parser.add_argument(
-        "--wait-ready",
-        action="append",
-        default=[],
-        metavar="NODE",
-        help="also wait for NODE's report that all its endpoints matched (a probe) before start",
-    )
+    add_wait_ready_option(parser)
     parser.add_argument(
         "--composed",
         action="store_true",

@@ -39,6 +39,7 @@ from surface_following.run.bringup import (
     Child,
     add_naming_options,
     add_pacing_option,
+    add_wait_ready_option,
     default_params_file,
     executable,
     extra_subscribers,
@@ -126,12 +127,14 @@ def run_one(
     composed: bool = False,
     bag_stamps: str = "sim",
     naming: Sequence[str] = (),
+    reporters: Sequence[str] = (),
 ) -> dict:
     """Run one case with a recorder; return its summary (wall time, sim time).
 
     ``composed``: the four nodes in one ``container`` process (``bringup --composed``);
     ``bag_stamps``: the bag's log times (:func:`record_command`); ``naming``: a namespace
-    and remapping rules for every node (``bringup.naming_args``)."""
+    and remapping rules for every node (``bringup.naming_args``); ``reporters``: probes
+    whose matched report the start waits for (``--wait-ready``)."""
     run_dir = sweep_dir / run.name
     if run_dir.exists():
         raise ExperimentError(f"{run_dir} already exists; choose another --name")
@@ -177,6 +180,7 @@ def run_one(
             shm_seen=shm_seen,
             composed=composed,
             naming=naming,
+            reporters=reporters,
         )
     except BringupError as error:
         raise ExperimentError(f"run {run.name}: {error}") from error
@@ -211,6 +215,7 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--no-report", action="store_true", help="skip the report")
     add_pacing_option(parser)
     add_naming_options(parser)
+    add_wait_ready_option(parser)
     parser.add_argument(
         "--composed",
         action="store_true",
@@ -303,6 +308,7 @@ def main(args: list[str] | None = None) -> int:
                     options.composed,
                     options.bag_stamps,
                     naming,
+                    options.wait_ready,
                 )
             )
         total = time.monotonic() - started
