@@ -79,9 +79,9 @@ def soak(tmp_path_factory):
         running.clear()
         watcher.join()
     seen = {name for name in seen if name.startswith(("fastrtps_", "sem.fastrtps_"))}
-    # a file another live process maps or holds open is not the run's to remove (bringup
-    # keeps it by the same rule): Fast DDS's port segments (fastrtps_port7000) and their
-    # locks are shared by every participant of the host that listens on that port
+    # a file another live process maps is not the run's to remove (bringup keeps it by the
+    # same rule, procstats.shm_in_use): Fast DDS's port segments (fastrtps_port7000) are
+    # shared by every participant of the host that listens on that port
     left = {name for name in seen if (SHM / name).exists()} - shm_in_use()
     return summary, sweep, seen, left
 

@@ -66,30 +66,12 @@ def mapped_shm(pid: int) -> set[str]:
     return names
 
 
-def open_shm(pid: int) -> set[str]:
-    """Names of the ``/dev/shm`` files the process holds open (empty if it has gone): Fast
-    DDS's lock files (``<segment>_el``) are opened, never mapped."""
-    names = set()
-    try:
-        fds = list(Path(f"/proc/{pid}/fd").iterdir())
-    except (FileNotFoundError, ProcessLookupError, PermissionError):
-        return names
-    for fd in fds:
-        try:
-            target = os.readlink(fd)
-        except (FileNotFoundError, ProcessLookupError, PermissionError):
-            continue  # closed meanwhile
-        if target.startswith("/dev/shm/") and not target.endswith(" (deleted)"):
-            names.add(target.removeprefix("/dev/shm/"))
-    return names
-
-
 def shm_in_use() -> set[str]:
-    """``/dev/shm`` files mapped or held open by any live process."""
+    """``/dev/shm`` files mapped by any live process."""
     in_use: set[str] = set()
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
-            in_use |= mapped_shm(int(entry.name)) | open_shm(int(entry.name))
+            in_use |= mapped_shm(int(entry.name))
     return in_use
 
 
