@@ -121,6 +121,18 @@ def run_end(payloads: Mapping[str, Sequence[bytes]]) -> tuple[str, int] | None:
     return state, conversions.from_time(message.header.stamp)
 
 
+def brake_began_ns(stamp_ns: int, values: Mapping[str, str], period_ns: int) -> int:
+    """The plant's time [ns] at which arm_sim began to brake, from any ``/arm_sim/safety``
+    report of the brake or after it (``stamp_ns``, its key ``values``): the report's stamp
+    less its ``brake_steps`` servo periods of ``period_ns`` (each brake step advances the
+    plant one period, and nothing else does while it brakes).
+
+    A reader may not hold the 'braking' report itself: the topic is latched with a writer
+    history of one, so a newer report replaces one not yet delivered (a drop the writer
+    would otherwise repair), and only the latest is certain to arrive."""
+    return stamp_ns - int(values["brake_steps"]) * period_ns
+
+
 def _holds_stamp(payloads: Sequence[bytes], topic: str, stamp_ns: int) -> bool:
     """Whether one of the last messages of ``topic`` is stamped ``stamp_ns`` (a repeat of the
     step before, answering a retransmission, may follow it)."""

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from graph_probe import brake_began_ns, probe_qos
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -132,7 +133,7 @@ def run_arm_sim(
         JointState, topics.JOINT_STATES, probe.on_state, topics.GRAPH[topics.JOINT_STATES][1]
     )
     node.create_subscription(
-        DiagnosticArray, topics.ARM_SAFETY, probe.on_safety, topics.GRAPH[topics.ARM_SAFETY][1]
+        DiagnosticArray, topics.ARM_SAFETY, probe.on_safety, probe_qos(topics.ARM_SAFETY)
     )
     start = node.create_client(Trigger, topics.START_SERVICE)
     executor = SingleThreadedExecutor(context=context)
@@ -287,8 +288,9 @@ def test_watchdog_trips_while_the_plant_waits_for_the_missing_command(
     assert trips, probe.safety
     stamp, values = trips[0]
     assert values["watchdog_trips"] == "1"
-    assert values["state"] == "braking"
-    assert stamp == 30 * MS  # the plant did not step without a command
+    # the 'braking' report, or the 'stopped' one if it replaced it before the probe took it
+    assert values["state"] in ("braking", "stopped")
+    assert brake_began_ns(stamp, values, MS) == 30 * MS  # no step without a command
     log = watchdog_trip.log
     assert f"watchdog: no command for step 30 within {WATCHDOG_TIMEOUT_S} s" in log
     assert "no command for step 30 after 0.3 s: republishing" in log

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from graph_kill import KillRun, StatusView, node_processes, run_and_kill, statuses
+from graph_probe import brake_began_ns
 from test_contact_cases_graph import BOUNCES_IN_TRANSITION, PINNED
 
 from surface_following import bags
@@ -51,6 +52,8 @@ PERIOD_NS = 1_000_000  # servo_rate_hz 1000 (config/paper.yaml)
 DESIRED_FORCE_N = 45.0
 BRAKE_DAMPING = np.array([50.0, 5.0])  # config/paper.yaml brake_damping_nms_per_rad
 TORQUE_LIMIT = np.array([245.0, 40.0])  # the motors' limits (paper), the plant's saturation
+# the states of /arm_sim/safety in a braked run, in order (a reader may miss one but the last)
+SAFETY_ORDER = ("waiting", "running", "braking", "stopped")
 # one message per servo step, published by the four nodes of the loop
 PER_STEP_TOPICS = (
     topics.JOINT_STATES,
@@ -114,10 +117,17 @@ def unique_stamped(messages: list) -> tuple[np.ndarray, list]:
     return kept, [messages[order[i]] for i in first]
 
 
+def safety_reports(run: KillRun) -> list[tuple[int, dict[str, str]]]:
+    """The ``/arm_sim/safety`` reports the probe holds: (stamp [ns], key values)."""
+    return [
+        (conversions.from_time(m.header.stamp), {kv.key: kv.value for kv in m.status[0].values})
+        for m in run.capture.messages(topics.ARM_SAFETY)
+    ]
+
+
 def safety_states(run: KillRun) -> list[str]:
     states = []
-    for message in run.capture.messages(topics.ARM_SAFETY):
-        values = {kv.key: kv.value for kv in message.status[0].values}
+    for _, values in safety_reports(run):
         if not states or states[-1] != values["state"]:
             states.append(values["state"])
     return states
@@ -138,17 +148,18 @@ def killed(request, tmp_path_factory) -> KillRun:
 def halt_stamp_ns(run: KillRun) -> int:
     """The last step the plant took on a command [ns]: there the lockstep stopped.
 
-    With `arm_sim` alive it is the stamp of its 'braking' report (the plant's time when it
-    began to brake); with `arm_sim` the victim, the last step any topic carries (every
-    answer to step k needs its joint state).
+    With `arm_sim` alive it is the plant's time when it began to brake, from its terminal
+    'stopped' report (`brake_began_ns`: the 'braking' report itself may have been replaced
+    before the probe took it); with `arm_sim` the victim, the last step any topic carries
+    (every answer to step k needs its joint state).
     """
     if run.victim == "arm_sim":
         return max(int(unique_stamped(run.capture.messages(t))[0][-1]) for t in PER_STEP_TOPICS)
-    for message in run.capture.messages(topics.ARM_SAFETY):
-        values = {kv.key: kv.value for kv in message.status[0].values}
-        if values["state"] == "braking":
-            return conversions.from_time(message.header.stamp)
-    raise AssertionError(f"arm_sim never reported braking: {safety_states(run)}")
+    reports = safety_reports(run)
+    if not reports or reports[-1][1]["state"] != "stopped":
+        raise AssertionError(f"arm_sim's last report is not 'stopped': {safety_states(run)}")
+    stamp_ns, values = reports[-1]
+    return brake_began_ns(stamp_ns, values, PERIOD_NS)
 
 
 def test_bringup_fails_naming_the_killed_node_and_leaves_nothing_behind(killed) -> None:
@@ -217,7 +228,13 @@ def test_the_arm_brakes_to_rest_after_the_kill(killed) -> None:
         # the simulator died with the plant: nothing brakes in simulation, nothing reports
         assert safety_states(killed)[-1] == "running"
         return
-    assert safety_states(killed)[-2:] == ["braking", "stopped"]
+    states = safety_states(killed)
+    assert states == [s for s in SAFETY_ORDER if s in states], states
+    assert states[-1] == "stopped"
+    # every report of the brake the probe holds dates its start alike
+    for stamp_ns, values in safety_reports(killed):
+        if values["state"] in ("braking", "stopped"):
+            assert brake_began_ns(stamp_ns, values, PERIOD_NS) == kill_ns, values
     # from the step the brake began, every applied torque is the brake sat(-D qd) of the
     # velocity published one step earlier: no held torque, no controller
     velocity = np.array([list(m.velocity) for m in joints])
