@@ -113,12 +113,17 @@ def run_end(payloads: Mapping[str, Sequence[bytes]]) -> tuple[str, int] | None:
     reports = payloads.get(topics.ARM_SAFETY) or []
     if not reports:
         return None
-    message = deserialize_message(reports[-1], DiagnosticArray)
-    (status,) = message.status
-    state = {kv.key: kv.value for kv in status.values}.get("state")
+    stamp_ns, values = safety_report(deserialize_message(reports[-1], DiagnosticArray))
+    state = values.get("state")
     if state not in TERMINAL_STATES:
         return None
-    return state, conversions.from_time(message.header.stamp)
+    return state, stamp_ns
+
+
+def safety_report(message: DiagnosticArray) -> tuple[int, dict[str, str]]:
+    """One ``/arm_sim/safety`` report: its stamp [ns] and its key values."""
+    (status,) = message.status
+    return conversions.from_time(message.header.stamp), {kv.key: kv.value for kv in status.values}
 
 
 def brake_began_ns(stamp_ns: int, values: Mapping[str, str], period_ns: int) -> int:

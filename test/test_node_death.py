@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from graph_kill import KillRun, StatusView, node_processes, run_and_kill, statuses
-from graph_probe import brake_began_ns
+from graph_probe import brake_began_ns, safety_report
 from test_contact_cases_graph import BOUNCES_IN_TRANSITION, PINNED
 
 from surface_following import bags
@@ -119,10 +119,7 @@ def unique_stamped(messages: list) -> tuple[np.ndarray, list]:
 
 def safety_reports(run: KillRun) -> list[tuple[int, dict[str, str]]]:
     """The ``/arm_sim/safety`` reports the probe holds: (stamp [ns], key values)."""
-    return [
-        (conversions.from_time(m.header.stamp), {kv.key: kv.value for kv in m.status[0].values})
-        for m in run.capture.messages(topics.ARM_SAFETY)
-    ]
+    return [safety_report(m) for m in run.capture.messages(topics.ARM_SAFETY)]
 
 
 def safety_states(run: KillRun) -> list[str]:
